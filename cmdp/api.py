@@ -29,6 +29,7 @@ import tasks  # noqa: F401  (registers the task suite with gymnasium)
 from cmdp.algorithms import algorithm_class
 from cmdp.checkpoint import latest_checkpoint, list_checkpoints, load_checkpoint
 from cmdp.config import TrainConfig, build, current_keys, split_config
+from cmdp.envs import make_env
 from cmdp.errors import BadInputError, choice_error
 from cmdp.policies import ActorCritic, IdentityNormalizer, RunningNormalizer, make_actor_critic
 from cmdp.run_files import PROGRESS_FILE, RUN_CONFIG_FILE
@@ -89,10 +90,11 @@ def load(run_dir: str | Path, epoch: int | None = None, trust_checkpoint: bool =
     if latest is None:
         raise BadInputError(f"{str(run_dir)!r} has no checkpoint under checkpoints/")
     state = load_checkpoint(latest[1], trust=trust_checkpoint)
-    env = gym.make(train.task)
+    env = make_env(train.task, **train.env_kwargs())
     obs_space, action_space = env.observation_space, env.action_space
     env.close()
-    agent = make_actor_critic(obs_space, action_space, train.hidden, train.activation, train.log_std_init)
+    agent = make_actor_critic(obs_space, action_space, train.hidden, train.activation, train.log_std_init,
+                              n_costs=train.n_costs)
     agent.load_state_dict(state["agent"])
     agent.eval()
     normalizer = RunningNormalizer(obs_space.shape) if train.obs_normalize else IdentityNormalizer(obs_space.shape)

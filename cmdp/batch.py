@@ -19,6 +19,14 @@ class EpisodeStats:
     length: float
     discounted_cost: float
     count: int
+    costs: tuple[float, ...] = ()  # per cost key (m entries; ``cost`` is their sum)
+    discounted_costs: tuple[float, ...] = ()
+
+    def __post_init__(self) -> None:
+        if not self.costs:
+            self.costs = (self.cost,)
+        if not self.discounted_costs:
+            self.discounted_costs = (self.discounted_cost,)
 
 
 @dataclass
@@ -28,7 +36,8 @@ class Batch:
     obs [N, obs_dim] normalised float32; act [N, act_dim] float32 or [N] int64; logp [N] log pi_k(a|s);
     old_params [N, k] the collecting policy's distribution parameters (``Actor.distribution_from_params``);
     adv [N] reward advantages, standardised; adv_c [N] cost advantages, centred (not scaled, so b keeps its
-    units); ret / ret_c [N] critic targets; episodes: statistics of finished episodes.
+    units); ret / ret_c [N] critic targets; episodes: statistics of finished episodes. With m > 1 cost keys
+    (constraints) adv_c and ret_c are [N, m], one column per key (``cost_columns``).
     """
 
     obs: torch.Tensor
@@ -40,6 +49,15 @@ class Batch:
     ret: torch.Tensor
     ret_c: torch.Tensor
     episodes: EpisodeStats
+
+    @property
+    def n_costs(self) -> int:
+        """m, the number of cost streams (constraints)."""
+        return 1 if self.adv_c.ndim == 1 else int(self.adv_c.shape[1])
+
+    def cost_columns(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """(adv_c, ret_c) as ``[N, m]`` whatever m is."""
+        return self.adv_c.reshape(len(self), -1), self.ret_c.reshape(len(self), -1)
 
     def __len__(self) -> int:
         return int(self.obs.shape[0])

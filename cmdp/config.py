@@ -65,7 +65,8 @@ class TrainConfig:
     """Settings shared by every algorithm. Units: steps are environment steps summed over all envs (and ranks)."""
 
     algo: str = setting("ppo_lag", "algorithm to train (its own settings are the next group of flags)")
-    task: str = setting("SafetyHopperVelocity-v1", "registered task id (cmdp benchmark --help lists them)")
+    task: str = setting("SafetyHopperVelocity-v1", "registered task id (cmdp benchmark --help lists them), or "
+                        "module.path:callable returning your own gymnasium Env (docs/tasks.md)")
     total_steps: int = setting(10_000_000, "environment steps to train for, summed over envs and processes")
     steps_per_epoch: int = setting(20_000, "environment steps per epoch (one policy update each), over all envs")
     num_envs: int = setting(2, "environments stepped side by side in one vector env, per process")
@@ -75,7 +76,13 @@ class TrainConfig:
     gamma: float = setting(0.99, "discount factor of rewards and costs, in (0, 1]")
     lam: float = setting(0.95, "GAE lambda of the reward advantage, in [0, 1]")
     lam_c: float = setting(0.95, "GAE lambda of the cost advantage, in [0, 1]")
-    cost_limit: float = setting(25.0, "limit d on the episode cost J_c (in the units of --cost-form), >= 0")
+    task_kwargs: str = setting("", "keyword arguments of the task: a JSON object given to gymnasium.make or to "
+                               "the module.path:callable of --task", metavar="JSON", default_text="none")
+    cost_keys: str = setting("cost", "info keys whose values are the constraint costs, comma-separated: one "
+                             "constraint per key (ep_cost is their sum, ep_cost_<key> each)", metavar="KEY,KEY,...")
+    cost_limit: float | tuple[float, ...] = setting(
+        25.0, "limit d on the episode cost J_c (in the units of --cost-form), >= 0; with several --cost-keys one "
+        "limit per key, comma-separated (or one for all)", metavar="D[,D,...]")
     cost_form: str = setting("undiscounted", "J_c: undiscounted episode cost sum (the benchmarks) or discounted "
                              "sum_t gamma^t c_t (the paper's eq. 10)", choices=COST_FORMS)
     hidden: tuple[int, ...] = setting((64, 64), "hidden layer sizes of actor and critics, comma-separated",
@@ -113,8 +120,17 @@ class TrainConfig:
         _require(self.num_envs > 0, "num_envs", self.num_envs, "a positive integer")
         _require(self.steps_per_epoch >= self.num_envs, "steps_per_epoch", self.steps_per_epoch,
                  f"an integer >= num_envs ({self.num_envs})")
-        _require(math.isfinite(self.cost_limit) and self.cost_limit >= 0, "cost_limit", self.cost_limit,
-                 "a finite number >= 0")
+        keys = self.cost_key_list()
+        _require(len(keys) > 0 and all(keys) and len(set(keys)) == len(keys), "cost_keys", self.cost_keys,
+                 "distinct info keys, comma-separated, e.g. cost or cost_hazards,cost_vases_contact")
+        limits = self.cost_limit if isinstance(self.cost_limit, tuple) else (self.cost_limit,)
+        _require(len(limits) in (1, len(keys)), "cost_limit", self.cost_limit,
+                 f"one limit, or one per cost key ({len(keys)}: {', '.join(keys)})")
+        _require(all(math.isfinite(d) and d >= 0 for d in limits), "cost_limit", self.cost_limit,
+                 "finite numbers >= 0")
+        from cmdp.user_task import parse_kwargs
+
+        parse_kwargs(self.task_kwargs)
         _require(0 < self.gamma <= 1, "gamma", self.gamma, "a number in (0, 1]")
         for name in ("lam", "lam_c"):
             _require(0 <= getattr(self, name) <= 1, name, getattr(self, name), "a number in [0, 1]")
@@ -125,6 +141,26 @@ class TrainConfig:
 
         if self.activation not in ACTIVATIONS:
             raise choice_error("activation", self.activation, list(ACTIVATIONS))
+
+    def cost_key_list(self) -> tuple[str, ...]:
+        """The constraint cost keys, in order (``cost_keys`` split at commas)."""
+        return tuple(k.strip() for k in self.cost_keys.split(","))
+
+    def cost_limits(self) -> tuple[float, ...]:
+        """One limit per cost key (a single ``cost_limit`` applies to every key)."""
+        limits = self.cost_limit if isinstance(self.cost_limit, tuple) else (self.cost_limit,)
+        return tuple(float(d) for d in limits) * (len(self.cost_key_list()) if len(limits) == 1 else 1)
+
+    @property
+    def n_costs(self) -> int:
+        """m, the number of constraints (cost keys)."""
+        return len(self.cost_key_list())
+
+    def env_kwargs(self) -> dict[str, Any]:
+        """``task_kwargs`` as a dict."""
+        from cmdp.user_task import parse_kwargs
+
+        return parse_kwargs(self.task_kwargs)
 
     def run_dir(self) -> Path:
         return Path(self.out or f"runs/{self.algo}-{self.task}-seed{self.seed}")
@@ -163,6 +199,21 @@ def parse_int_tuple(text: str) -> tuple[int, ...]:
     except ValueError:
         raise argparse.ArgumentTypeError(
             f"invalid layer sizes {text!r}; valid: comma-separated integers, e.g. 64,64") from None
+
+
+def parse_limits(text: str) -> float | tuple[float, ...]:
+    """One number (``25``), or several comma-separated (``25,10``: a tuple)."""
+    try:
+        values = tuple(float(v) for v in str(text).split(",") if v.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"invalid limits {text!r}; valid: a number or comma-separated numbers, e.g. 25 or 25,10") from None
+    if not values:
+        raise argparse.ArgumentTypeError(f"invalid limits {text!r}; valid: a number, e.g. 25, or 25,10")
+    return values[0] if len(values) == 1 else values
+
+
+LIMITS = float | tuple[float, ...]
 
 
 def _field_types(cls: type) -> dict[str, Any]:
@@ -218,6 +269,8 @@ def add_dataclass_flags(parser: argparse.ArgumentParser, cls: type, skip: tuple[
             group.add_argument(flag, action=argparse.BooleanOptionalAction, **options)
             continue
         parse = {int: parse_int, float: float}.get(kind, parse_int_tuple if kind == tuple[int, ...] else str)
+        if kind == LIMITS:
+            parse = parse_limits
         group.add_argument(flag, type=parse, choices=valid, **options)
 
 
@@ -257,6 +310,13 @@ def _coerce(name: str, value: Any, kind: Any) -> Any:
             return float(value)
         if kind == tuple[int, ...]:
             return parse_int_tuple(value) if isinstance(value, str) else tuple(int(v) for v in value)
+        if kind == LIMITS:
+            if isinstance(value, (list, tuple)):
+                values = tuple(float(v) for v in value)
+                return values[0] if len(values) == 1 else values
+            return parse_limits(value) if isinstance(value, str) else float(value)
+        if isinstance(value, dict):  # task_kwargs given as a table in a config file
+            return json.dumps(value)
         return value if isinstance(value, str) else str(value)
     except (ValueError, TypeError, argparse.ArgumentTypeError):
         kind_name = getattr(kind, "__name__", kind)

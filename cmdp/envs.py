@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import difflib
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
 import tasks  # noqa: F401  (registers the cmdp task suite with gymnasium)
 from cmdp.errors import BadInputError
+from cmdp.user_task import build, is_entry_point, resolve
 
 
 def registered_tasks() -> list[str]:
@@ -18,38 +20,95 @@ def registered_tasks() -> list[str]:
 
 
 def check_task(task: str) -> None:
-    """Refuse an unknown task id, naming the closest known ones and where the full list is."""
+    """Refuse an unknown task id, naming the closest known ones and where the full list is. A task written
+    ``module.path:callable`` is checked by importing the module and finding the callable (not by calling it)."""
+    if is_entry_point(task):
+        resolve(task)
+        return
     if task in gym.registry:
         return
     known = registered_tasks()
     close = difflib.get_close_matches(task, known, n=5, cutoff=0.5)
     hint = f"did you mean: {', '.join(close)}? " if close else ""
-    raise BadInputError(f"unknown task {task!r}; {hint}valid: {', '.join(known)}")
+    raise BadInputError(f"unknown task {task!r}; {hint}valid: {', '.join(known)}, or module.path:callable "
+                        "returning your own gymnasium Env")
+
+
+def make_env(task: str, **env_kwargs: Any) -> gym.Env:
+    """One environment of ``task``: ``gymnasium.make(task, **env_kwargs)`` for a registered id, or the Env that
+    ``module.path:callable(**env_kwargs)`` returns (refused, naming what it returned, if not a gymnasium Env)."""
+    check_task(task)
+    if not is_entry_point(task):
+        return gym.make(task, **env_kwargs)
+    env = build(task, **env_kwargs)
+    if not isinstance(env, gym.Env):
+        raise BadInputError(f"bad task {task!r}: it returned a {type(env).__name__}; valid: a callable returning "
+                            "a gymnasium.Env (a PettingZoo ParallelEnv only for the multi-agent algorithms)")
+    return env
 
 
 def make_vector_env(task: str, num_envs: int, mode: str = "sync", **env_kwargs) -> gym.vector.VectorEnv:
-    """``num_envs`` copies of ``task`` that reset themselves in the same step an episode ends
-    (``AutoresetMode.SAME_STEP``): the final observation and info of an ended episode come in
-    ``infos["final_obs"]`` / ``infos["final_info"]``."""
+    """``num_envs`` copies of ``task`` (a registered id or ``module.path:callable``, :func:`make_env`) that reset
+    themselves in the same step an episode ends (``AutoresetMode.SAME_STEP``): the final observation and info
+    of an ended episode come in ``infos["final_obs"]`` / ``infos["final_info"]``."""
     check_task(task)
     vector_cls = gym.vector.SyncVectorEnv if mode == "sync" else gym.vector.AsyncVectorEnv
-    fns = [lambda: gym.make(task, **env_kwargs) for _ in range(num_envs)]
+    fns = [lambda: make_env(task, **env_kwargs) for _ in range(num_envs)]
     return vector_cls(fns, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
 
 
-def step_costs(infos: dict, done: np.ndarray) -> np.ndarray:
-    """Per-env cost of the step just taken ``[E]``. For envs whose episode ended this step, the vector env has
-    already reset them and their step info sits in ``final_info``."""
+PROBE_STEPS = 200
+
+
+def check_cost_keys(task: str, keys: tuple[str, ...], steps: int = PROBE_STEPS, seed: int = 0,
+                    **env_kwargs: Any) -> None:
+    """Refuse, before training, a task whose steps never carry one of the cost ``keys`` in their info.
+
+    Steps one fresh env with random actions (resetting when an episode ends) for ``steps`` steps, or until
+    every key has been seen. Without this a gymnasium env with no ``info["cost"]`` would train as if every step
+    were free. The message names the keys its steps did carry, so the user can point ``--cost-keys`` at theirs.
+    """
+    env = make_env(task, **env_kwargs)
+    missing, carried = set(keys), set()
+    try:
+        env.action_space.seed(seed)
+        env.reset(seed=seed)
+        for _ in range(steps):
+            _, _, term, trunc, info = env.step(env.action_space.sample())
+            carried |= set(info)
+            missing -= set(info)
+            if not missing:
+                return
+            if term or trunc:
+                env.reset()
+    finally:
+        env.close()
+    numeric = sorted(k for k in carried if not k.startswith("_"))
+    raise BadInputError(
+        f"task {task!r}: its steps never carried the cost key(s) {', '.join(repr(k) for k in sorted(missing))} "
+        f"in {steps} random steps, so it would train as if every step were free; the info keys its steps "
+        f"carried: {', '.join(numeric) or '(none)'}; valid: --cost-keys naming keys the env reports (or "
+        "put the step's cost in info['cost'])")
+
+
+def step_costs(infos: dict, done: np.ndarray, key: str = "cost") -> np.ndarray:
+    """Per-env cost ``info[key]`` of the step just taken ``[E]``. For envs whose episode ended this step, the
+    vector env has already reset them and their step info sits in ``final_info``."""
     cost = np.zeros(done.shape[0], dtype=np.float64)
-    if "cost" in infos:
-        cost = np.where(infos.get("_cost", np.ones_like(done)), infos["cost"], 0.0).astype(np.float64)
+    if key in infos:
+        cost = np.where(infos.get("_" + key, np.ones_like(done)), infos[key], 0.0).astype(np.float64)
     if done.any():
         final = infos.get("final_info", {})
-        if "cost" in final:
-            cost = np.where(done, np.asarray(final["cost"], dtype=np.float64), cost)
+        if key in final:
+            cost = np.where(done, np.asarray(final[key], dtype=np.float64), cost)
     if not np.all(np.isfinite(cost)):
-        raise FloatingPointError(f"non-finite cost from the environment: {cost}")
+        raise FloatingPointError(f"non-finite cost {key!r} from the environment: {cost}")
     return cost
+
+
+def step_cost_matrix(infos: dict, done: np.ndarray, keys: tuple[str, ...] = ("cost",)) -> np.ndarray:
+    """The costs of the step just taken, one column per key: ``[E, m]`` (:func:`step_costs` per key)."""
+    return np.stack([step_costs(infos, done, key) for key in keys], axis=1)
 
 
 def final_observations(infos: dict, done: np.ndarray) -> np.ndarray:

@@ -5,13 +5,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
 import torch
 
 import tasks  # noqa: F401
 from cmdp.api import load
+from cmdp.envs import make_env
 from cmdp.errors import BadInputError
+from cmdp.user_task import is_entry_point
 
 
 def evaluate(run_dir: str | Path, episodes: int = 10, seed: int = 12345,
@@ -21,23 +22,28 @@ def evaluate(run_dir: str | Path, episodes: int = 10, seed: int = 12345,
     if episodes < 1:
         raise BadInputError(f"bad value for episodes: {episodes}; valid: a positive integer")
     policy = load(run_dir, trust_checkpoint=trust_checkpoint)
-    env = gym.make(policy.config.task)
+    train = policy.config
+    keys = train.cost_key_list()
+    env = make_env(train.task, **train.env_kwargs())
     results = []
     for k in range(episodes):
         obs, _ = env.reset(seed=seed + k)
-        ret = cost = 0.0
+        ret, costs = 0.0, np.zeros(len(keys))
         length = 0
         while True:
             obs, r, term, trunc, info = env.step(policy.act(obs))
-            ret, cost, length = ret + float(r), cost + float(info.get("cost", 0.0)), length + 1
+            ret, length = ret + float(r), length + 1
+            costs += [float(info.get(key, 0.0)) for key in keys]
             if term or trunc:
                 break
-        results.append((ret, cost, length))
+        results.append((ret, costs.sum(), length, *costs))
     env.close()
     arr = np.asarray(results, dtype=np.float64)
     out = {"epoch": policy.epoch, "episodes": episodes,
            "return_mean": arr[:, 0].mean(), "return_std": arr[:, 0].std(),
            "cost_mean": arr[:, 1].mean(), "cost_std": arr[:, 1].std(), "length_mean": arr[:, 2].mean()}
+    if len(keys) > 1:  # one mean per constraint; cost_mean is their sum
+        out.update({f"cost_mean_{key}": arr[:, 3 + i].mean() for i, key in enumerate(keys)})
     return {k: float(v) for k, v in out.items()}
 
 
@@ -50,7 +56,9 @@ def record(out: str | Path, run_dir: str | Path | None = None, task: str | None 
     task = task or (policy.config.task if policy else None)
     if task is None:
         raise BadInputError("render needs a run directory or --task")
-    env = gym.make(task, render_mode="rgb_array")
+    kwargs = policy.config.env_kwargs() if policy else {}
+    env = make_env(task, render_mode="rgb_array", **kwargs) if not is_entry_point(task) \
+        else make_env(task, **kwargs)
     env.action_space.seed(seed)
     obs, _ = env.reset(seed=seed)
     frames = []

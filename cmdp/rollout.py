@@ -1,8 +1,9 @@
 """Sampling one epoch from vector environments into a ``Batch``.
 
 Per step: normalise the observation (and update the running statistics), one batched forward of the actor
-and both critics, step the envs, read reward and ``info["cost"]``. Episodes that end are bootstrapped from
-the value of their *normalised* final observation on truncation, and from zero on termination.
+and both critics, step the envs, read reward and the costs ``info[key]`` of each cost key (default ``"cost"``;
+with m keys the cost critic has m heads, and GAE and the episode sums run per key). Episodes that end are
+bootstrapped from the value of their *normalised* final observation on truncation, and from zero on termination.
 
 Under torch.distributed every rank samples its own envs, and three things are pooled over the ranks so that
 every rank computes the same numbers: the observation statistics (every rank's observations, merged in
@@ -23,11 +24,13 @@ import torch
 from cmdp import distributed
 from cmdp.advantages import gae
 from cmdp.batch import Batch, EpisodeStats
-from cmdp.envs import final_observations, step_costs
+from cmdp.envs import final_observations, step_cost_matrix
 from cmdp.policies import ActorCritic, IdentityNormalizer, RunningNormalizer
 from cmdp.policies.stacked import StackedMLP
 
-Episode = tuple[float, float, float, float]  # return, cost, length, discounted cost
+# return, cost, length, discounted cost; with m > 1 cost keys the two costs are sums over the keys and the m
+# per-key costs and then the m per-key discounted costs follow (4 + 2m entries)
+Episode = tuple[float, ...]
 # Steps per exchange of observation statistics between ranks. Exchanging every step holds the ranks together:
 # on a busy 2-core machine 2 ranks' 4000-step Hopper rollout took 4.4-9.5 s so, 2.9-4.0 s exchanging every 16
 # steps and 2.6-3.4 s with no exchange at all (normalisation off).
@@ -38,8 +41,11 @@ class Collector:
     """Owns the vector env's current observation and the per-env running episode sums between epochs."""
 
     def __init__(self, envs: gym.vector.VectorEnv, agent: ActorCritic, normalizer: RunningNormalizer,
-                 gamma: float, lam: float, lam_c: float, seed: int, window: int = 100) -> None:
+                 gamma: float, lam: float, lam_c: float, seed: int, window: int = 100,
+                 cost_keys: tuple[str, ...] = ("cost",)) -> None:
         self.envs, self.agent, self.normalizer = envs, agent, normalizer
+        self.cost_keys = tuple(cost_keys)
+        self.m = m = len(self.cost_keys)
         self.gamma, self.lam, self.lam_c = gamma, lam, lam_c
         self.num_envs = envs.num_envs
         space = envs.single_action_space
@@ -51,8 +57,8 @@ class Collector:
         envs.action_space.seed(seed)
         self.obs, _ = envs.reset(seed=seed)
         self._ep_ret = np.zeros(self.num_envs)
-        self._ep_cost = np.zeros(self.num_envs)
-        self._ep_disc_cost = np.zeros(self.num_envs)
+        self._ep_cost = np.zeros((self.num_envs, m))
+        self._ep_disc_cost = np.zeros((self.num_envs, m))
         self._ep_len = np.zeros(self.num_envs, dtype=np.int64)
         self.recent: deque[Episode] = deque(maxlen=window)
 
@@ -63,10 +69,11 @@ class Collector:
         obs_buf = np.zeros((T, E, *self.obs.shape[1:]), dtype=np.float32)
         act_buf: list[torch.Tensor] = []
         logp_buf = torch.zeros(T, E)
-        rew, cost = np.zeros((T, E)), np.zeros((T, E))
-        val, val_c = np.zeros((T, E)), np.zeros((T, E))
+        m = self.m
+        rew, cost = np.zeros((T, E)), np.zeros((T, E, m))
+        val, val_c = np.zeros((T, E)), np.zeros((T, E, m))
         terminated, done = np.zeros((T, E), dtype=bool), np.zeros((T, E), dtype=bool)
-        final_val, final_val_c = np.zeros((T, E)), np.zeros((T, E))
+        final_val, final_val_c = np.zeros((T, E)), np.zeros((T, E, m))
         finished: list[Episode] = []
         exchange = StatisticsExchange(self.normalizer, every=EXCHANGE_EVERY)
         rounds = exchange.rounds(T)
@@ -78,29 +85,32 @@ class Collector:
             act, logp, v, vc = self._policy_step(torch.from_numpy(obs_n))
             act_buf.append(act)
             logp_buf[t] = logp
-            val[t], val_c[t] = v.numpy(), vc.numpy()
+            val[t], val_c[t] = v.numpy(), vc.numpy().reshape(E, m)
             env_act = act.numpy() if self.discrete else np.clip(act.numpy(), self.act_low, self.act_high)
             self.obs, r, term, trunc, infos = self.envs.step(env_act)
             ended = term | trunc
-            c = step_costs(infos, ended)
+            c = step_cost_matrix(infos, ended, self.cost_keys)
             if not np.all(np.isfinite(r)):
                 raise FloatingPointError(f"non-finite reward from the environment at step {t}: {r}")
             rew[t], cost[t], terminated[t], done[t] = r, c, term, ended
 
-            self._ep_disc_cost += c * self.gamma ** self._ep_len
+            self._ep_disc_cost += c * (self.gamma ** self._ep_len)[:, None]
             self._ep_ret += r
             self._ep_cost += c
             self._ep_len += 1
             if ended.any():
                 last_obs = self.normalizer.normalize(final_observations(infos, ended))
                 fv, fvc = self.agent.values(torch.from_numpy(last_obs))
-                final_val[t, ended], final_val_c[t, ended] = fv.numpy(), fvc.numpy()
+                final_val[t, ended], final_val_c[t, ended] = fv.numpy(), fvc.numpy().reshape(-1, m)
                 for i in np.flatnonzero(ended):
-                    episode = (self._ep_ret[i], self._ep_cost[i], float(self._ep_len[i]),
-                               self._ep_disc_cost[i])
+                    episode = (self._ep_ret[i], self._ep_cost[i].sum(), float(self._ep_len[i]),
+                               self._ep_disc_cost[i].sum())
+                    if m > 1:
+                        episode += (*self._ep_cost[i], *self._ep_disc_cost[i])
                     finished.append(episode)
                     self.recent.append(episode)
-                    self._ep_ret[i] = self._ep_cost[i] = self._ep_disc_cost[i] = 0.0
+                    self._ep_ret[i] = 0.0
+                    self._ep_cost[i] = self._ep_disc_cost[i] = 0.0
                     self._ep_len[i] = 0
 
         for _ in range(T, rounds):
@@ -108,18 +118,21 @@ class Collector:
         exchange.finish()
         last_v, last_vc = self.agent.values(torch.from_numpy(self.normalizer.normalize(self.obs)))
         next_val = np.concatenate([val[1:], last_v.numpy()[None]], axis=0)
-        next_val_c = np.concatenate([val_c[1:], last_vc.numpy()[None]], axis=0)
+        next_val_c = np.concatenate([val_c[1:], last_vc.numpy().reshape(1, E, m)], axis=0)
         next_val = np.where(done, final_val, next_val)
-        next_val_c = np.where(done, final_val_c, next_val_c)
+        next_val_c = np.where(done[..., None], final_val_c, next_val_c)
         adv, ret = gae(rew, val, next_val, terminated, done, self.gamma, self.lam)
-        adv_c, ret_c = gae(cost, val_c, next_val_c, terminated, done, self.gamma, self.lam_c)
+        # GAE per cost key: the [T, E] masks broadcast over the m columns
+        adv_c, ret_c = gae(cost, val_c, next_val_c, terminated[..., None], done[..., None], self.gamma, self.lam_c)
+        # one constraint keeps the shapes it always had ([N]); m > 1 gives [N, m]
+        cost_shape = (-1,) if m == 1 else (-1, m)
 
         obs_t = torch.from_numpy(obs_buf.reshape(T * E, *obs_buf.shape[2:]))
         act_t = torch.stack(act_buf).reshape(T * E, *act_buf[0].shape[1:])
         with torch.no_grad():
             old_params = self.agent.actor.dist_params(obs_t)
         adv_flat = adv.reshape(-1)
-        adv_c_flat = adv_c.reshape(-1)
+        adv_c_flat = adv_c.reshape(cost_shape)
         adv_mean, adv_std, adv_c_mean = advantage_moments(adv_flat, adv_c_flat)
         return Batch(
             obs=obs_t,
@@ -129,37 +142,44 @@ class Collector:
             adv=torch.as_tensor((adv_flat - adv_mean) / (adv_std + 1e-8), dtype=torch.float32),
             adv_c=torch.as_tensor(adv_c_flat - adv_c_mean, dtype=torch.float32),
             ret=torch.as_tensor(ret.reshape(-1), dtype=torch.float32),
-            ret_c=torch.as_tensor(ret_c.reshape(-1), dtype=torch.float32),
+            ret_c=torch.as_tensor(ret_c.reshape(cost_shape), dtype=torch.float32),
             episodes=self._episode_stats(finished),
         )
 
     @torch.inference_mode()
     def _policy_step(self, obs: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        """Sample actions: (action, log_prob [E], value [E], cost value [E]); as ``ActorCritic.step``."""
+        """Sample actions: (action, log_prob [E], value [E], cost value [E] or, m > 1, [E, m]); as
+        ``ActorCritic.step``."""
         out = self.stack.forward(obs)
         actor = self.agent.actor
         dist = actor.distribution_from_params(actor.params_from_output(out[0, :, : self.stack.out_dims[0]]))
         act = dist.sample()
-        return act, dist.log_prob(act), out[1, :, 0], out[2, :, 0]
+        return act, dist.log_prob(act), out[1, :, 0], out[2, :, 0] if self.m == 1 else out[2, :, : self.m]
 
     def _episode_stats(self, finished: list[Episode]) -> EpisodeStats:
         """Means over the episodes finished this epoch (on all ranks); when none finished, over the last
         ``window`` finished ones (of each rank); when none has ever finished, the running sums of the episodes
         in progress (a lower bound). ``count`` is the number finished this epoch over all ranks."""
-        in_progress = np.stack([self._ep_ret, self._ep_cost, self._ep_len.astype(np.float64),
-                                self._ep_disc_cost], 1)
+        m = self.m
+        width = 4 if m == 1 else 4 + 2 * m
+        in_progress = np.column_stack([self._ep_ret, self._ep_cost.sum(1), self._ep_len.astype(np.float64),
+                                       self._ep_disc_cost.sum(1), *([self._ep_cost, self._ep_disc_cost] * (m > 1))])
         # One all-reduce of (sums, count) of the three candidate sets; every rank then makes the same choice.
         totals = distributed.all_reduce_sum(torch.from_numpy(np.stack([
-            _sums_and_count(np.asarray(finished, dtype=np.float64).reshape(-1, 4)),
-            _sums_and_count(np.asarray(list(self.recent), dtype=np.float64).reshape(-1, 4)),
+            _sums_and_count(np.asarray(finished, dtype=np.float64).reshape(-1, width)),
+            _sums_and_count(np.asarray(list(self.recent), dtype=np.float64).reshape(-1, width)),
             _sums_and_count(in_progress)]))).numpy()
-        sums, count = next((row[:4], row[4]) for row in totals if row[4] > 0)
-        ret, cost, length, disc_cost = sums / count
-        return EpisodeStats(float(ret), float(cost), float(length), float(disc_cost), int(totals[0, 4]))
+        sums, count = next((row[:width], row[width]) for row in totals if row[width] > 0)
+        means = sums / count
+        ret, cost, length, disc_cost = means[:4]
+        costs = tuple(float(v) for v in means[4:4 + m]) if m > 1 else (float(cost),)
+        disc_costs = tuple(float(v) for v in means[4 + m:]) if m > 1 else (float(disc_cost),)
+        return EpisodeStats(float(ret), float(cost), float(length), float(disc_cost), int(totals[0, width]),
+                            costs, disc_costs)
 
 
 def _sums_and_count(episodes: np.ndarray) -> np.ndarray:
-    """[sum of each of the 4 columns, number of rows] of ``episodes`` ``[K, 4]``."""
+    """[sum of each column, number of rows] of ``episodes`` ``[K, width]``."""
     return np.append(episodes.sum(axis=0), float(episodes.shape[0]))
 
 
@@ -224,12 +244,15 @@ class StatisticsExchange:
         self._in_flight = None
 
 
-def advantage_moments(adv: np.ndarray, adv_c: np.ndarray) -> tuple[float, float, float]:
-    """(mean, population std) of the reward advantages ``[N]`` and the mean of the cost advantages ``[N]``,
-    over every rank's samples (numpy's ``mean``/``std`` in a single process, to the last bit)."""
-    n, total, total_c = distributed.all_reduce_sum(
-        torch.tensor([float(adv.size), np.sum(adv), np.sum(adv_c)], dtype=torch.float64)).tolist()
-    mean, mean_c = total / n, total_c / n
+def advantage_moments(adv: np.ndarray, adv_c: np.ndarray) -> tuple[float, float, float | np.ndarray]:
+    """(mean, population std) of the reward advantages ``[N]`` and the mean of the cost advantages ``[N]`` (a
+    float; ``[N, m]``: one mean per cost, ``[m]``), over every rank's samples (numpy's ``mean``/``std`` in a
+    single process, to the last bit)."""
+    n, total, *total_c = distributed.all_reduce_sum(
+        torch.tensor([float(adv.size), np.sum(adv), *np.atleast_1d(np.sum(adv_c, axis=0))],
+                     dtype=torch.float64)).tolist()
+    mean = total / n
+    mean_c = total_c[0] / n if adv_c.ndim == 1 else np.asarray(total_c) / n
     # Two passes, as numpy's std: the squared deviations from the pooled mean, pooled.
     squares = distributed.all_reduce_sum(torch.tensor([np.sum((adv - mean) ** 2)], dtype=torch.float64))
     return mean, math.sqrt(squares.item() / n), mean_c

@@ -20,7 +20,7 @@ from cmdp import distributed
 from cmdp.algorithms import algorithm_class, check_configs
 from cmdp.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
 from cmdp.config import TrainConfig, save_run_config
-from cmdp.envs import make_vector_env
+from cmdp.envs import check_cost_keys, make_vector_env
 from cmdp.errors import BadInputError, UnsafeCheckpointError
 from cmdp.logger import ProgressBar, ProgressLog
 from cmdp.policies import IdentityNormalizer, RunningNormalizer, make_actor_critic
@@ -75,9 +75,11 @@ def train(train_cfg: TrainConfig, algo_cfg: Any, resume: bool = False, trust_che
     rank_seed = train_cfg.seed + 1000 * distributed.rank()
     seed_everything(rank_seed)
 
-    envs = make_vector_env(train_cfg.task, train_cfg.num_envs, train_cfg.vector_mode)
+    env_kwargs = train_cfg.env_kwargs()
+    check_cost_keys(train_cfg.task, train_cfg.cost_key_list(), seed=rank_seed, **env_kwargs)
+    envs = make_vector_env(train_cfg.task, train_cfg.num_envs, train_cfg.vector_mode, **env_kwargs)
     agent = make_actor_critic(envs.single_observation_space, envs.single_action_space, train_cfg.hidden,
-                              train_cfg.activation, train_cfg.log_std_init)
+                              train_cfg.activation, train_cfg.log_std_init, n_costs=train_cfg.n_costs)
     distributed.broadcast_module(agent)
     obs_shape = envs.single_observation_space.shape
     normalizer = RunningNormalizer(obs_shape) if train_cfg.obs_normalize else IdentityNormalizer(obs_shape)
@@ -95,15 +97,17 @@ def train(train_cfg: TrainConfig, algo_cfg: Any, resume: bool = False, trust_che
         save_run_config(run_dir / RUN_CONFIG_FILE, train_cfg, algo_cfg)
     # A resumed run resets its envs with a fresh seed so it does not replay the episodes it already saw.
     collector = Collector(envs, agent, normalizer, train_cfg.gamma, train_cfg.lam, train_cfg.lam_c,
-                          seed=rank_seed + 104729 * start_epoch)
+                          seed=rank_seed + 104729 * start_epoch, cost_keys=train_cfg.cost_key_list())
     collector.recent.extend(recent)
     log = ProgressLog(run_dir, resume_epoch=start_epoch if checkpoint else None,
                       tensorboard=train_cfg.tensorboard)
     bar = ProgressBar(plan.epochs * plan.steps_per_epoch, start_epoch * plan.steps_per_epoch,
                       train_cfg.progress_bar, f"{train_cfg.algo} {train_cfg.task}")
     if distributed.is_main():
-        print(f"run directory: {run_dir}  (cost: {train_cfg.cost_form} episode sum, "
-              f"limit {train_cfg.cost_limit})")
+        keys = train_cfg.cost_key_list()
+        limits = ", ".join(f"{k} <= {d:g}" for k, d in zip(keys, train_cfg.cost_limits(), strict=True))
+        print(f"run directory: {run_dir}  (cost: {train_cfg.cost_form} episode sum, limit "
+              + (f"{train_cfg.cost_limit})" if keys == ("cost",) else f"{limits}; ep_cost is their sum)"))
 
     def state(epoch: int, ranks: list[dict[str, Any]]) -> dict[str, Any]:
         return {"epoch": epoch, "agent": agent.state_dict(), "algorithm": algorithm.state_dict(),
@@ -125,7 +129,8 @@ def train(train_cfg: TrainConfig, algo_cfg: Any, resume: bool = False, trust_che
             ep = batch.episodes
             row = {"epoch": epoch, "total_steps": epoch * plan.steps_per_epoch, "ep_return": ep.ret,
                    "ep_cost": ep.cost, "ep_length": ep.length, "ep_discounted_cost": ep.discounted_cost,
-                   "episodes": ep.count, **metrics, "time_rollout": t1 - t0, "time_update": t2 - t1,
+                   "episodes": ep.count, **per_key_costs(train_cfg, ep), **metrics, "time_rollout": t1 - t0,
+                   "time_update": t2 - t1,
                    "steps_per_s": plan.steps_per_epoch / (t2 - t0), "wall_time": time.perf_counter() - wall}
             log.write(row)
             bar.update(epoch * plan.steps_per_epoch, f"ret {ep.ret:8.2f} cost {ep.cost:7.2f}")
@@ -143,6 +148,17 @@ def train(train_cfg: TrainConfig, algo_cfg: Any, resume: bool = False, trust_che
     if distributed.is_main():
         print(f"done: {plan.epochs} epochs; progress: {run_dir / PROGRESS_FILE}")
     return run_dir
+
+
+def per_key_costs(train: TrainConfig, episodes: Any) -> dict[str, float]:
+    """The progress columns of each cost key: ``ep_cost_<key>`` (undiscounted) and ``ep_discounted_cost_<key>``;
+    none for the default single key ``cost`` (``ep_cost`` is then the key's own column)."""
+    keys = train.cost_key_list()
+    if keys == ("cost",):
+        return {}
+    out = {f"ep_cost_{k}": c for k, c in zip(keys, episodes.costs, strict=True)}
+    out.update({f"ep_discounted_cost_{k}": c for k, c in zip(keys, episodes.discounted_costs, strict=True)})
+    return out
 
 
 def _shared_checkpoint(run_dir: Path, trust: bool) -> tuple[int, dict[str, Any]] | None:

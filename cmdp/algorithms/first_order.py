@@ -82,7 +82,8 @@ class MinibatchOptimizer:
         loss_pi = actor_loss(dist, mb)
         if self.config.entropy_coef:
             loss_pi = loss_pi - self.config.entropy_coef * dist.entropy().mean()
-        return loss_pi, (out[1, :, 0] - mb.ret).pow(2).mean(), (out[2, :, 0] - mb.ret_c).pow(2).mean()
+        value_c = out[2, :, 0] if mb.ret_c.ndim == 1 else out[2, :, : mb.ret_c.shape[1]]  # [B] or m heads [B, m]
+        return loss_pi, (out[1, :, 0] - mb.ret).pow(2).mean(), (value_c - mb.ret_c).pow(2).mean()
 
     def actor_lr(self) -> float:
         decay = max(0.0, 1.0 - self.updates_done / self.epochs) if self.config.lr_decay else 1.0

@@ -95,14 +95,17 @@ class CategoricalActor(Actor):
 
 
 class Critic(nn.Module):
-    """State-value function ``V(s)``: ``[N, obs_dim] -> [N]``."""
+    """State-value function ``V(s)``: ``[N, obs_dim] -> [N]``; with ``outputs = m > 1``, m value heads on one
+    trunk (the cost critic of m constraints): ``[N, obs_dim] -> [N, m]``."""
 
-    def __init__(self, obs_dim: int, hidden: tuple[int, ...], activation: str) -> None:
+    def __init__(self, obs_dim: int, hidden: tuple[int, ...], activation: str, outputs: int = 1) -> None:
         super().__init__()
-        self.net = mlp([obs_dim, *hidden, 1], activation, output_gain=1.0)
+        self.outputs = outputs
+        self.net = mlp([obs_dim, *hidden, outputs], activation, output_gain=1.0)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.net(obs).squeeze(-1)
+        out = self.net(obs)
+        return out.squeeze(-1) if self.outputs == 1 else out
 
 
 class ActorCritic(nn.Module):
@@ -132,8 +135,9 @@ def mean_kl(old: Distribution, new: Distribution) -> torch.Tensor:
 
 
 def make_actor_critic(obs_space: gym.Space, act_space: gym.Space, hidden: tuple[int, ...] = (64, 64),
-                      activation: str = "tanh", log_std_init: float = 0.0) -> ActorCritic:
-    """Build the actor (Gaussian for Box actions, categorical for Discrete) and both critics."""
+                      activation: str = "tanh", log_std_init: float = 0.0, n_costs: int = 1) -> ActorCritic:
+    """Build the actor (Gaussian for Box actions, categorical for Discrete) and both critics; the cost critic has
+    one value head per constraint (``n_costs``)."""
     if not isinstance(obs_space, gym.spaces.Box) or len(obs_space.shape) != 1:
         raise ValueError(f"observation space must be a flat Box, got {obs_space}")
     obs_dim = int(obs_space.shape[0])
@@ -143,4 +147,4 @@ def make_actor_critic(obs_space: gym.Space, act_space: gym.Space, hidden: tuple[
         actor = CategoricalActor(obs_dim, int(act_space.n), hidden, activation)
     else:
         raise ValueError(f"action space must be Box or Discrete, got {act_space}")
-    return ActorCritic(actor, Critic(obs_dim, hidden, activation), Critic(obs_dim, hidden, activation))
+    return ActorCritic(actor, Critic(obs_dim, hidden, activation), Critic(obs_dim, hidden, activation, n_costs))
