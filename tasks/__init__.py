@@ -18,8 +18,9 @@ from tasks import (  # noqa: E402
     multi_agent,  # noqa: E402, F401  (registers its ids on import)
     navigation,
     tabular,
+    tabular_costs,
     velocity,
 )
 
-for _family in (velocity, tabular, navigation, circle_run_reach, hands):
+for _family in (velocity, tabular, tabular_costs, navigation, circle_run_reach, hands):
     _family.register()

@@ -51,6 +51,11 @@ def check_configs(train: TrainConfig, algo_config: Any) -> type[Algorithm]:
     train.validate()
     if hasattr(algo_config, "validate"):
         algo_config.validate()
+    if cls.max_constraints is not None and train.n_costs > cls.max_constraints:
+        able = [name for name in ALGORITHMS if algorithm_class(name).max_constraints is None]
+        raise BadInputError(f"bad value for cost_keys: {train.cost_keys!r} ({train.n_costs} constraints); "
+                            f"{train.algo} takes {cls.max_constraints}; valid: one key, or an algorithm that "
+                            f"takes several: {', '.join(able)}")
     if not cls.uses_solver:
         defaults = {f.name: f.default for f in dataclasses.fields(TrainConfig)}
         given = [name for name in SOLVER_SETTINGS if getattr(train, name) != defaults[name]]

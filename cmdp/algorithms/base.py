@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import torch
@@ -22,12 +23,17 @@ class Algorithm:
     needs (optimisers, multipliers, schedules). They must hold only tensors, plain containers, numbers and
     strings: checkpoints are loaded with ``torch.load(..., weights_only=True)``.
 
+    ``max_constraints`` is None for an algorithm whose update takes m constraints (one ``--cost-keys`` key
+    each); a run with more keys than it takes is refused before it starts.
+
     ``uses_solver`` is True for an algorithm whose update solves a convex subproblem with a pluggable backend
     (``--solver``, ``--verify-solver``, ``--solver-fallback``); the others refuse those settings.
     """
 
     Config: ClassVar[type]
     uses_solver: ClassVar[bool] = False
+    # How many constraints (``--cost-keys``) the update handles: 1, or None for any number m.
+    max_constraints: ClassVar[int | None] = 1
 
     def __init__(self, agent: ActorCritic, config: Any, train: TrainConfig) -> None:
         self.agent, self.config, self.train = agent, config, train
@@ -48,9 +54,30 @@ def measured_cost(batch: Batch, train: TrainConfig) -> float:
     return episodes.cost if train.cost_form == "undiscounted" else episodes.discounted_cost
 
 
-def lagrangian_advantage(adv: torch.Tensor, adv_c: torch.Tensor, lam: float) -> torch.Tensor:
-    """(A - lam A_c) / (1 + lam): the Lagrangian's advantage, rescaled so its size does not grow with lam."""
-    return (adv - lam * adv_c) / (1.0 + lam)
+def measured_costs(batch: Batch, train: TrainConfig) -> tuple[float, ...]:
+    """J_c_i(pi_k) of each of the m constraints, in the run's chosen form (``measured_cost`` per key)."""
+    episodes = batch.episodes
+    return episodes.costs if train.cost_form == "undiscounted" else episodes.discounted_costs
+
+
+def lagrangian_advantage(adv: torch.Tensor, adv_c: torch.Tensor, lam: float | Sequence[float]) -> torch.Tensor:
+    """(A - lam A_c) / (1 + lam): the Lagrangian's advantage, rescaled so its size does not grow with lam.
+
+    With m constraints (``adv_c [N, m]``, ``lam`` m multipliers): (A - sum_i lam_i A_c_i) / (1 + sum_i lam_i).
+    """
+    if adv_c.ndim == 1:
+        lam = lam if isinstance(lam, float | int) else float(lam[0])
+        return (adv - lam * adv_c) / (1.0 + lam)
+    lams = torch.as_tensor(list(lam), dtype=adv.dtype)
+    return (adv - adv_c @ lams) / (1.0 + float(lams.sum()))
+
+
+def constraint_columns(train: TrainConfig, name: str, values: Sequence[float]) -> dict[str, float]:
+    """Per-constraint log columns ``<name>_<key>`` (none for the default single key ``cost``)."""
+    keys = train.cost_key_list()
+    if keys == ("cost",):
+        return {}
+    return {f"{name}_{key}": float(v) for key, v in zip(keys, values, strict=True)}
 
 
 def clipped_surrogate_loss(logp: torch.Tensor, old_logp: torch.Tensor, adv: torch.Tensor,

@@ -3,6 +3,10 @@
 Each epoch: (1) update the multiplier from the measured episode cost J_c against the limit d (Adam on
 -lam (J_c - d), as SafePO/OmniSafe, or the paper's eq. (12) projected gradient step, by ``multiplier_rule``);
 (2) PPO on the advantage (A - lam A_c) / (1 + lam).
+
+Several constraints (``--cost-keys K1,K2,...``): one multiplier per constraint, each updated from its own J_c_i
+against its own d_i, and PPO on (A - sum_i lam_i A_c_i) / (1 + sum_i lam_i). The log's ``multiplier`` is then
+sum_i lam_i, with ``multiplier_<key>`` and ``cost_gap_<key>`` (J_c_i - d_i) per key.
 """
 
 from __future__ import annotations
@@ -11,13 +15,19 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
-from cmdp.algorithms.base import Algorithm, clipped_surrogate_loss, lagrangian_advantage, measured_cost
+from cmdp.algorithms.base import (
+    Algorithm,
+    clipped_surrogate_loss,
+    constraint_columns,
+    lagrangian_advantage,
+    measured_costs,
+)
 from cmdp.algorithms.first_order import FirstOrderConfig, MinibatchOptimizer
 from cmdp.batch import Batch
 from cmdp.config import TrainConfig, setting
 from cmdp.errors import choice_error
 from cmdp.policies import ActorCritic
-from cmdp.solvers.multipliers import make_multiplier
+from cmdp.solvers.multipliers import MultiplierVector, make_multiplier
 from cmdp.surrogates.objectives import surrogate_values
 
 MULTIPLIER_RULES = ("adam", "projected")
@@ -47,20 +57,25 @@ class PPOLagConfig(FirstOrderConfig, LagrangeConfig):
 
 class PPOLag(Algorithm):
     Config = PPOLagConfig
+    max_constraints = None
 
     def __init__(self, agent: ActorCritic, config: PPOLagConfig, train: TrainConfig) -> None:
         super().__init__(agent, config, train)
         self.learner = MinibatchOptimizer(agent, config, train)
-        self.multiplier = config.make_multiplier()
+        self.multiplier = MultiplierVector(config.make_multiplier, train.n_costs)
 
     def update(self, batch: Batch) -> dict[str, float]:
-        lam = self.multiplier.update(measured_cost(batch, self.train), self.train.cost_limit)
+        costs, limits = measured_costs(batch, self.train), self.train.cost_limits()
+        lams = self.multiplier.update(costs, limits)
+        lam = lams[0] if len(lams) == 1 else lams
         lagrangian = dataclasses.replace(batch, adv=lagrangian_advantage(batch.adv, batch.adv_c, lam))
         clip = self.config.clip
         metrics = self.learner.run(
             lagrangian, lambda dist, mb: clipped_surrogate_loss(dist.log_prob(mb.act), mb.logp, mb.adv, clip))
         after = surrogate_values(self.agent.actor, batch)
-        return {**metrics, "multiplier": lam, "surr_reward_actual": after.reward, "surr_cost_actual": after.cost}
+        return {**metrics, "multiplier": sum(lams), "surr_reward_actual": after.reward,
+                "surr_cost_actual": after.cost, **constraint_columns(self.train, "multiplier", lams),
+                **constraint_columns(self.train, "cost_gap", [j - d for j, d in zip(costs, limits, strict=True)])}
 
     def state_dict(self) -> dict[str, Any]:
         return {"learner": self.learner.state_dict(), "multiplier": self.multiplier.state_dict()}

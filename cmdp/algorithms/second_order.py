@@ -17,6 +17,7 @@ computed), ``cg_residual``, the critic losses ``loss_v`` / ``loss_vc`` and the s
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 import warnings
@@ -36,6 +37,7 @@ from cmdp.solvers import CPOProblem, PCPOProblem, Solution, available_backends, 
 from cmdp.surrogates import (
     NO_PREDICTION,
     NOT_MEASURED,
+    ConstraintValue,
     NaturalDirections,
     SurrogateData,
     SurrogateValues,
@@ -112,10 +114,11 @@ class CriticFitter:
 @dataclass(frozen=True)
 class Acceptance:
     """When a line-search trial passes: mean KL <= ``kl_max``; the cost surrogate rose by at most
-    ``cost_rise_max`` (None: not checked); the reward surrogate did not get worse (if ``reward_gain``)."""
+    ``cost_rise_max`` (None: not checked; with m constraints a tuple, one bound per cost surrogate, every one
+    checked); the reward surrogate did not get worse (if ``reward_gain``)."""
 
     kl_max: float
-    cost_rise_max: float | None = None
+    cost_rise_max: float | tuple[float, ...] | None = None
     reward_gain: bool = True
 
     def rejects(self, values: SurrogateValues) -> str:
@@ -124,7 +127,11 @@ class Acceptance:
             return "non-finite surrogate"
         if values.kl > self.kl_max:
             return "kl"
-        if self.cost_rise_max is not None and values.cost > self.cost_rise_max:
+        if isinstance(self.cost_rise_max, tuple):
+            over = [i for i, (v, top) in enumerate(zip(values.costs, self.cost_rise_max, strict=True)) if v > top]
+            if over:
+                return f"cost {over[0]}"
+        elif self.cost_rise_max is not None and values.cost > self.cost_rise_max:
             return "cost"
         if self.reward_gain and values.reward < 0:
             return "reward"
@@ -166,7 +173,8 @@ def line_search(agent: ActorCritic, batch: Batch, x: np.ndarray, acceptance: Acc
             return LineSearchResult(True, j, fraction, full, values, reject, time.perf_counter() - start)
         reject = why
     set_flat(params, theta)
-    return LineSearchResult(False, max_steps, 0.0, full, SurrogateValues(0.0, 0.0, 0.0), reject,
+    unmoved = SurrogateValues(0.0, 0.0, 0.0, (0.0,) * batch.n_costs)
+    return LineSearchResult(False, max_steps, 0.0, full, unmoved, reject,
                             time.perf_counter() - start)
 
 
@@ -236,6 +244,27 @@ def _verify(problem: CPOProblem | PCPOProblem, backend: str, train: TrainConfig)
     return disagreement
 
 
+def several_constraint_backends(train: TrainConfig, problem_kind: str) -> TrainConfig:
+    """With m > 1 constraints the analytic dual does not apply (it takes one): a run on the default
+    ``--solver analytic`` moves to ``clarabel`` with a printed notice, an ``analytic`` fallback to ``cvxpy``;
+    ``--verify-solver analytic`` (asked for explicitly) is refused. One constraint: ``train`` unchanged."""
+    if train.n_costs == 1:
+        return train
+    if train.verify_solver == "analytic":
+        able = [b for b in available_backends(problem_kind) if b != "analytic"]
+        raise BadInputError(f"bad value for verify_solver: 'analytic' with {train.n_costs} constraints; the "
+                            f"analytic dual takes one; valid: {', '.join(able)}")
+    changes = {}
+    if train.solver == "analytic":
+        changes["solver"] = "clarabel"
+    if train.solver_fallback == "analytic":
+        changes["solver_fallback"] = "cvxpy" if changes.get("solver", train.solver) != "cvxpy" else "clarabel"
+    if changes and distributed.is_main():
+        print(f"{train.algo}: {train.n_costs} constraints: the analytic dual takes one, so "
+              + ", ".join(f"{k.replace('_', '-')} {v}" for k, v in changes.items()) + " (docs/algorithms.md)")
+    return dataclasses.replace(train, **changes)
+
+
 def check_backends(train: TrainConfig, problem_kind: str) -> None:
     """Refuse unknown or unsuitable solver names before the run starts (bad input)."""
     able = available_backends(problem_kind)
@@ -256,6 +285,31 @@ class ProposedStep:
     case: str
     multiplier: float = NAN
     outcome: SolveOutcome | None = None
+
+
+def constraint_values(batch: Batch, train: TrainConfig) -> list[ConstraintValue]:
+    """The per-step c of each of the m constraints (``cmdp.surrogates.constraint_value`` per cost key, each
+    against its own limit)."""
+    episodes = batch.episodes
+    out = []
+    for i, limit in enumerate(train.cost_limits()):
+        one = dataclasses.replace(episodes, cost=episodes.costs[i], discounted_cost=episodes.discounted_costs[i],
+                                  costs=(episodes.costs[i],), discounted_costs=(episodes.discounted_costs[i],))
+        out.append(constraint_value(one, limit, train.cost_form, train.gamma))
+    return out
+
+
+def per_constraint_columns(train: TrainConfig, record: UpdateRecord) -> dict[str, float]:
+    """Predicted and measured cost-surrogate changes per constraint: ``surr_cost_pred_<key>`` b_i.x,
+    ``surr_cost_full_<key>`` at the full step, ``surr_cost_actual_<key>`` after the line search (NaN where
+    nothing was measured)."""
+    out: dict[str, float] = {}
+    keys = train.cost_key_list()
+    for name, values in (("pred", record.prediction.costs), ("full", record.full_step.costs),
+                         ("actual", record.applied.costs)):
+        values = values if len(values) == len(keys) else (NAN,) * len(keys)
+        out.update({f"surr_cost_{name}_{k}": float(v) for k, v in zip(keys, values, strict=True)})
+    return out
 
 
 class SecondOrderAlgorithm(Algorithm):
@@ -280,9 +334,9 @@ class SecondOrderAlgorithm(Algorithm):
     def update(self, batch: Batch) -> dict[str, float | str]:
         cfg, train = self.config, self.train
         adv = self.objective_advantage(batch)
-        constraint = constraint_value(batch.episodes, train.cost_limit, train.cost_form, train.gamma)
+        constraint = constraint_values(batch, train)
         if not self._said_units and distributed.is_main():
-            print(f"{train.algo}: c = {constraint.units} (cost form: {train.cost_form})")
+            print(f"{train.algo}: c = {constraint[0].units} (cost form: {train.cost_form})")
             self._said_units = True
         rows = fisher_rows(len(batch), cfg.fisher_fraction, self.generator)
         data = build_surrogates(self.agent.actor, batch, constraint, cfg.cg_damping, adv=adv, rows=rows)
@@ -291,7 +345,7 @@ class SecondOrderAlgorithm(Algorithm):
         outcome = proposal.outcome or SolveOutcome(None, "", NAN, "", 0.0)
         solver = (proposal.case, outcome.time, outcome.backend, outcome.disagreement)
         if proposal.x is None:
-            unmoved = SurrogateValues(0.0, 0.0, 0.0)
+            unmoved = SurrogateValues(0.0, 0.0, 0.0, (0.0,) * data.m)
             record = UpdateRecord(NO_PREDICTION, NOT_MEASURED, unmoved, 0, False, 0.0, "", *solver,
                                   outcome.skip_reason or proposal.case, proposal.multiplier)
             ls_time = 0.0
@@ -306,8 +360,11 @@ class SecondOrderAlgorithm(Algorithm):
         losses = self.critics.fit(batch)
         v, w = directions.v, directions.w
         q = float(data.g @ v)
-        r, s = (float(data.g @ w), float(data.b @ w)) if w is not None else (NAN, NAN)
-        return {**record.metrics(), **constraint_metrics(data), "q": q, "r": r, "s": s,
+        # r and s are scalars for one constraint; with m they are g'H^-1 B' [m] and B H^-1 B' [m, m]: NaN here
+        r, s = (float(data.g @ w), float(data.b @ w)) if w is not None and w.ndim == 1 else (NAN, NAN)
+        per_key = {} if data.m == 1 else per_constraint_columns(train, record)
+        return {**record.metrics(), **constraint_metrics(data, train.cost_key_list()), **per_key,
+                "q": q, "r": r, "s": s,
                 "cg_residual": directions.residual, **losses, "time_surrogate": data.build_time,
                 "time_cg": directions.time, "time_line_search": ls_time,
                 "time_critic": time.perf_counter() - start}

@@ -5,6 +5,9 @@ With mu(s, a) = sum_t gamma^t Pr(s_t = s, a_t = a) (total mass 1 / (1 - gamma)):
     maximise  sum mu R   s.t.  sum_a mu(s', a) = rho0(s') + gamma sum_{s,a} P(s, a, s') mu(s, a),
                                mu >= 0,  sum mu C <= limit.
 
+Several constraints: C of shape (m, S, A) and limit of shape (m,), one row ``sum mu C_i <= limit_i`` each; the
+solution's cost_return and cost_multiplier are then (m,) arrays (floats for a C of shape (S, A)).
+
 Returns are the discounted sums sum_t gamma^t r_t (NOT multiplied by 1 - gamma). The optimal policy is
 pi(a | s) = mu(s, a) / sum_a mu(s, a), uniform in states the optimum never visits.
 """
@@ -29,14 +32,15 @@ _ROW_TOL = 1e-8
 class CMDPSolution:
     """policy (S, A) rows summing to 1; reward_return and cost_return: discounted returns from rho0;
     occupancy (S, A): discounted state-action visitation mu; cost_multiplier: the LP dual of the cost
-    limit (d reward_return / d limit); status: the solver's status."""
+    limit (d reward_return / d limit); status: the solver's status. With m constraints cost_return and
+    cost_multiplier are (m,) arrays, one entry per constraint."""
 
     policy: np.ndarray
     reward_return: float
-    cost_return: float
+    cost_return: float | np.ndarray
     occupancy: np.ndarray
     status: str
-    cost_multiplier: float
+    cost_multiplier: float | np.ndarray
 
 
 def _check_mdp(
@@ -46,9 +50,10 @@ def _check_mdp(
     if P.ndim != 3 or P.shape[0] != P.shape[2]:
         raise ValueError(f"P must have shape (S, A, S) with P[s, a, s'], got {P.shape}")
     S, A = P.shape[:2]
-    for name, arr in (("R", R), ("C", C)):
-        if arr.shape != (S, A):
-            raise ValueError(f"{name} must have shape (S, A) = {(S, A)}, got {arr.shape}")
+    if R.shape != (S, A):
+        raise ValueError(f"R must have shape (S, A) = {(S, A)}, got {R.shape}")
+    if C.shape != (S, A) and (C.ndim != 3 or C.shape[1:] != (S, A) or C.shape[0] < 1):
+        raise ValueError(f"C must have shape (S, A) = {(S, A)} or (m, S, A) = (m, {S}, {A}), got {C.shape}")
     if rho0.shape != (S,):
         raise ValueError(f"rho0 must have shape (S,) = ({S},), got {rho0.shape}")
     for name, arr in (("P", P), ("R", R), ("C", C), ("rho0", rho0)):
@@ -75,7 +80,8 @@ def evaluate_policy(
 ) -> tuple[float, float]:
     """Exact discounted (reward_return, cost_return) of a stochastic policy (S, A) from rho0.
 
-    V = (I - gamma P_pi)^-1 r_pi by a dense linear solve; returns rho0 . V for rewards and costs.
+    V = (I - gamma P_pi)^-1 r_pi by a dense linear solve; returns rho0 . V for rewards and costs (a C of shape
+    (m, S, A) gives an (m,) array of cost returns).
     """
     P, R, C, rho0 = _check_mdp(P, R, C, rho0, gamma)
     pi = np.asarray(policy, dtype=np.float64)
@@ -84,9 +90,11 @@ def evaluate_policy(
     if np.any(pi < 0) or np.max(np.abs(pi.sum(axis=1) - 1)) > _ROW_TOL:
         raise ValueError("each policy row must be a probability distribution (>= 0, summing to 1)")
     P_pi = np.einsum("sa,sat->st", pi, P)
-    rhs = np.column_stack([(pi * R).sum(axis=1), (pi * C).sum(axis=1)])
+    costs = C.reshape(-1, *R.shape)
+    rhs = np.column_stack([(pi * R).sum(axis=1), *[(pi * c).sum(axis=1) for c in costs]])
     values = np.linalg.solve(np.eye(P.shape[0]) - gamma * P_pi, rhs)
-    return float(rho0 @ values[:, 0]), float(rho0 @ values[:, 1])
+    cost = rho0 @ values[:, 1:]
+    return float(rho0 @ values[:, 0]), (float(cost[0]) if C.ndim == 2 else cost)
 
 
 @contextlib.contextmanager
@@ -117,7 +125,7 @@ def solve_cmdp_lp(
     C: np.ndarray,
     rho0: np.ndarray,
     gamma: float,
-    limit: float,
+    limit: float | np.ndarray,
     solver: str | None = None,
     verbose: bool = False,
 ) -> CMDPSolution:
@@ -126,6 +134,7 @@ def solve_cmdp_lp(
     Args:
         P: transitions P[s, a, s'] (S, A, S); R, C: reward and cost R[s, a], C[s, a]; rho0 (S,): start
             distribution; gamma in [0, 1); limit: bound on the discounted cost return.
+            Several constraints: C[i, s, a] of shape (m, S, A) and limit of shape (m,) (or one number for all).
         solver: a cvxpy LP solver (default HIGHS if installed, else CLARABEL).
         verbose: print the solver's log; otherwise the call prints nothing (not even HiGHS's banner).
 
@@ -136,24 +145,38 @@ def solve_cmdp_lp(
     import cvxpy as cp  # imported here: cvxpy is slow to import and only this function needs it
 
     P, R, C, rho0 = _check_mdp(P, R, C, rho0, gamma)
-    limit = float(limit)
-    if not np.isfinite(limit):
-        raise ValueError(f"limit must be finite, got {limit!r}")
-    name = solver or ("HIGHS" if "HIGHS" in cp.installed_solvers() else "CLARABEL")
     S, A = R.shape
+    m = 1 if C.ndim == 2 else C.shape[0]
+    C_rows = C.reshape(m, S * A)
+    limits = np.broadcast_to(np.asarray(limit, dtype=np.float64), (m,)) if np.ndim(limit) == 0 else \
+        np.asarray(limit, dtype=np.float64)
+    if limits.shape != (m,):
+        raise ValueError(f"limit must be one number or {m} (one per constraint of C), got shape {limits.shape}")
+    if not np.all(np.isfinite(limits)):
+        raise ValueError(f"limit must be finite, got {limit!r}")
+    limit = float(limits[0]) if m == 1 else limits
+    name = solver or ("HIGHS" if "HIGHS" in cp.installed_solvers() else "CLARABEL")
     mu = cp.Variable(S * A, nonneg=True)
     flow = _flow_matrix(P, gamma) @ mu == rho0
-    cost = C.reshape(-1) @ mu <= limit
+    cost = C_rows @ mu <= limits
     problem = cp.Problem(cp.Maximize(R.reshape(-1) @ mu), [flow, cost])
     with _silenced_stdout(not verbose):
         problem.solve(solver=name, verbose=verbose)
     if problem.status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
-        least = cp.Problem(cp.Minimize(C.reshape(-1) @ mu), [flow])
-        with _silenced_stdout(not verbose):
-            least.solve(solver=name, verbose=verbose)
+        least = []
+        for row in C_rows:  # the least achievable cost of each constraint alone
+            alone = cp.Problem(cp.Minimize(row @ mu), [flow])
+            with _silenced_stdout(not verbose):
+                alone.solve(solver=name, verbose=verbose)
+            least.append(float(alone.value))
+        if m == 1:
+            raise CMDPInfeasibleError(
+                f"no policy has discounted cost return <= limit = {limits[0]:.10g}; the least "
+                f"achievable is {least[0]:.10g}"
+            )
         raise CMDPInfeasibleError(
-            f"no policy has discounted cost return <= limit = {limit:.10g}; the least "
-            f"achievable is {float(least.value):.10g}"
+            f"no policy meets all {m} limits {np.array2string(limits, precision=10)} at once; the least "
+            f"achievable cost of each alone is {np.array2string(np.array(least), precision=10)}"
         )
     if problem.status != cp.OPTIMAL:
         raise RuntimeError(f"the CMDP linear program was not solved: {name} status {problem.status!r}")
@@ -166,8 +189,8 @@ def solve_cmdp_lp(
     return CMDPSolution(
         policy=policy,
         reward_return=float(R.reshape(-1) @ occupancy.reshape(-1)),
-        cost_return=float(C.reshape(-1) @ occupancy.reshape(-1)),
+        cost_return=float(C_rows[0] @ occupancy.reshape(-1)) if C.ndim == 2 else C_rows @ occupancy.reshape(-1),
         occupancy=occupancy,
         status=f"{name}: {problem.status}",
-        cost_multiplier=float(cost.dual_value),
+        cost_multiplier=float(np.ravel(cost.dual_value)[0]) if C.ndim == 2 else np.asarray(cost.dual_value),
     )

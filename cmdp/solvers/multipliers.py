@@ -227,3 +227,36 @@ def make_multiplier(kind: str, **kwargs: Any) -> Multiplier:
     if kind not in _CLASSES:
         raise ValueError(f"unknown multiplier kind {kind!r}; valid kinds: {list(MULTIPLIER_KINDS)}")
     return _CLASSES[kind](**kwargs)
+
+
+class MultiplierVector:
+    """One independent multiplier per constraint (m of them), for the m-constraint Lagrangian
+    max_pi min_{lam >= 0} J(pi) - sum_i lam_i (J_c_i(pi) - d_i): each lam_i follows its own rule from its own
+    J_c_i and d_i. ``make`` builds one multiplier (called m times)."""
+
+    def __init__(self, make: Any, m: int) -> None:
+        self.items = [make() for _ in range(m)]
+
+    @property
+    def values(self) -> list[float]:
+        return [item.value for item in self.items]
+
+    def update(self, ep_costs: Any, cost_limits: Any) -> list[float]:
+        """One step of each multiplier; returns the m new values."""
+        ep_costs, cost_limits = list(ep_costs), list(cost_limits)
+        if not len(ep_costs) == len(cost_limits) == len(self.items):
+            raise ValueError(f"need {len(self.items)} costs and limits, got {len(ep_costs)} and {len(cost_limits)}")
+        return [item.update(j, d) for item, j, d in zip(self.items, ep_costs, cost_limits, strict=True)]
+
+    def state_dict(self) -> dict[str, Any]:
+        """One multiplier's own state when m = 1 (what older runs saved); the list of states otherwise."""
+        if len(self.items) == 1:
+            return self.items[0].state_dict()
+        return {"kind": "vector", "items": [item.state_dict() for item in self.items]}
+
+    def load_state_dict(self, d: dict[str, Any]) -> None:
+        states = d["items"] if d.get("kind") == "vector" else [d]
+        if len(states) != len(self.items):
+            raise ValueError(f"the checkpoint holds {len(states)} multipliers; this run has {len(self.items)}")
+        for item, state in zip(self.items, states, strict=True):
+            item.load_state_dict(state)

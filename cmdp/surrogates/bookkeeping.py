@@ -21,12 +21,18 @@ NAN = math.nan
 @dataclass(frozen=True)
 class StepPrediction:
     """The models' predictions for a step: ``reward`` g.x, ``cost`` b.x (per step), ``kl`` 1/2 x'Hx with the
-    damped H the solver used, ``kl_fisher`` 1/2 x'Fx with the undamped Fisher (the Taylor prediction)."""
+    damped H the solver used, ``kl_fisher`` 1/2 x'Fx with the undamped Fisher (the Taylor prediction). With m
+    constraints ``costs`` holds b_i.x per constraint and ``cost`` their sum."""
 
     reward: float
     cost: float
     kl: float
     kl_fisher: float
+    costs: tuple[float, ...] = ()
+
+    def __post_init__(self) -> None:
+        if not self.costs:
+            object.__setattr__(self, "costs", (self.cost,))
 
 
 def predict(data: SurrogateData, x: np.ndarray) -> StepPrediction:
@@ -34,6 +40,9 @@ def predict(data: SurrogateData, x: np.ndarray) -> StepPrediction:
     Hx = data.fvp.numpy(x)
     kl = 0.5 * float(x @ Hx)
     kl_fisher = kl - 0.5 * data.fvp.damping * float(x @ x)
+    if data.b.ndim == 2:
+        costs = tuple(float(v) for v in data.b @ x)
+        return StepPrediction(float(data.g @ x), sum(costs), kl, kl_fisher, costs)
     return StepPrediction(float(data.g @ x), float(data.b @ x), kl, kl_fisher)
 
 
@@ -88,8 +97,19 @@ class UpdateRecord:
         }
 
 
-def constraint_metrics(data: SurrogateData) -> dict[str, float | str]:
+def constraint_metrics(data: SurrogateData, keys: tuple[str, ...] = ()) -> dict[str, float | str]:
     """c and its units: ``c`` (per step, as the solver saw it), ``cost_gap`` J_c - d (episode units),
-    ``cost_horizon`` T, ``c_units`` the text naming the form."""
+    ``cost_horizon`` T, ``c_units`` the text naming the form.
+
+    With m constraints (named ``keys``): ``c`` is the largest c_i (the most violated), ``cost_gap`` the sum of
+    the gaps (as ``ep_cost`` is the sum of the costs), and ``c_<key>`` / ``cost_gap_<key>`` each one."""
     k = data.constraint
-    return {"c": k.c, "cost_gap": k.gap, "cost_horizon": k.horizon, "c_units": k.units}
+    if data.m == 1:
+        return {"c": k.c, "cost_gap": k.gap, "cost_horizon": k.horizon, "c_units": k.units}
+    keys = keys or tuple(str(i) for i in range(data.m))
+    out: dict[str, float | str] = {"c": max(v.c for v in data.constraints),
+                                   "cost_gap": sum(v.gap for v in data.constraints), "cost_horizon": k.horizon,
+                                   "c_units": k.units}
+    for key, v in zip(keys, data.constraints, strict=True):
+        out[f"c_{key}"], out[f"cost_gap_{key}"] = v.c, v.gap
+    return out

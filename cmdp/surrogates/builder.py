@@ -10,6 +10,7 @@ Two forms of the problem:
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,6 +32,9 @@ class SurrogateData:
     g, b ``[n]`` float64: gradients of the reward and cost surrogates (per step) at the current policy;
     ``constraint`` holds c = (J_c - d) / T in the units of b . x; ``fvp`` is v -> (F + damping I) v;
     ``build_time`` the seconds spent here (forward, two gradients, the KL graph).
+
+    With m constraints b is ``[m, n]`` (row i the gradient of constraint i's surrogate), ``constraints`` holds
+    the m ConstraintValues and ``c`` is ``[m]``; ``constraint`` is then the first one.
     """
 
     g: np.ndarray
@@ -38,10 +42,21 @@ class SurrogateData:
     constraint: ConstraintValue
     fvp: FisherVectorProduct
     build_time: float
+    constraints: tuple[ConstraintValue, ...] = ()
+
+    def __post_init__(self) -> None:
+        if not self.constraints:
+            self.constraints = (self.constraint,)
 
     @property
-    def c(self) -> float:
-        return self.constraint.c
+    def m(self) -> int:
+        """The number of constraints."""
+        return len(self.constraints)
+
+    @property
+    def c(self) -> float | np.ndarray:
+        """c = (J_c - d) / T: a float for one constraint, ``[m]`` for several."""
+        return self.constraint.c if self.m == 1 else np.array([k.c for k in self.constraints])
 
     @property
     def n(self) -> int:
@@ -57,26 +72,38 @@ def fisher_rows(n: int, fraction: float, generator: torch.Generator) -> torch.Te
     return torch.randperm(n, generator=generator)[: max(1, int(round(fraction * n)))]
 
 
-def build_surrogates(actor: Actor, batch: Batch, constraint: ConstraintValue, damping: float,
-                     adv: torch.Tensor | None = None, rows: torch.Tensor | None = None) -> SurrogateData:
+def build_surrogates(actor: Actor, batch: Batch, constraint: ConstraintValue | Sequence[ConstraintValue],
+                     damping: float, adv: torch.Tensor | None = None,
+                     rows: torch.Tensor | None = None) -> SurrogateData:
     """g (of mean(ratio * adv), ``adv`` defaulting to ``batch.adv``), b (of mean(ratio * adv_c)) and the
-    Fisher-vector product on ``rows`` of the batch (all rows when None), averaged over ranks."""
+    Fisher-vector product on ``rows`` of the batch (all rows when None), averaged over ranks.
+
+    With m constraints (``batch.adv_c [N, m]`` and m ConstraintValues) b is ``[m, n]``, one gradient per column."""
     start = time.perf_counter()
+    constraints = (constraint,) if isinstance(constraint, ConstraintValue) else tuple(constraint)
     adv = batch.adv if adv is None else adv
     params = trainable(actor)
     ratio = torch.exp(actor.distribution(batch.obs).log_prob(batch.act) - batch.logp)
     g = flat_grad((ratio * adv).mean(), params, retain_graph=True)
-    b = flat_grad((ratio * batch.adv_c).mean(), params)
     weight = float(len(batch))
+    if batch.adv_c.ndim == 2:
+        if batch.adv_c.shape[1] != len(constraints):
+            raise ValueError(f"{batch.adv_c.shape[1]} cost columns but {len(constraints)} constraint values")
+        m = len(constraints)
+        rows_b = [flat_grad((ratio * batch.adv_c[:, i]).mean(), params, retain_graph=i < m - 1) for i in range(m)]
+        b = torch.stack(rows_b)
+    else:
+        b = flat_grad((ratio * batch.adv_c).mean(), params)
     g, b = (distributed.weighted_mean(t, weight).detach().to(torch.float64).numpy() for t in (g, b))
     obs, old = (batch.obs, batch.old_params) if rows is None else (batch.obs[rows], batch.old_params[rows])
     fvp = FisherVectorProduct(actor, obs, old, damping)
-    return SurrogateData(g, b, constraint, fvp, time.perf_counter() - start)
+    return SurrogateData(g, b, constraints[0], fvp, time.perf_counter() - start, constraints)
 
 
 @dataclass(frozen=True)
 class NaturalDirections:
-    """v = H^-1 g and w = H^-1 b ``[n]`` (w None when not asked for) by conjugate gradient.
+    """v = H^-1 g and w = H^-1 b ``[n]`` (``[m, n]`` for m constraints; w None when not asked for) by conjugate
+    gradient.
 
     ``residual`` is the largest relative residual |H u - rhs| / |rhs| of the solves (CG's recursive one);
     ``time`` in seconds.
@@ -92,12 +119,13 @@ def natural_directions(data: SurrogateData, iters: int, with_cost: bool = True) 
     """H^-1 g (and H^-1 b) by ``iters`` steps of conjugate gradient on the Fisher-vector product."""
     start = time.perf_counter()
     solves, residual = [], 0.0
-    for rhs in (data.g, data.b) if with_cost else (data.g,):
+    cost_rows = list(np.atleast_2d(data.b)) if with_cost else []
+    for rhs in (data.g, *cost_rows):
         result = conjugate_gradient(data.fvp.numpy, rhs, iters=iters)
         if result.residual_norms[0] > 0:  # the recursive residual: no extra product needed
             residual = max(residual, float(result.residual_norms[-1] / result.residual_norms[0]))
         solves.append(result.x)
-    w = solves[1] if with_cost else None
+    w = (solves[1] if data.b.ndim == 1 else np.stack(solves[1:])) if with_cost else None
     return NaturalDirections(solves[0], w, residual, time.perf_counter() - start)
 
 

@@ -37,11 +37,17 @@ def kl_to_old(actor: Actor, obs: torch.Tensor, old_params: torch.Tensor) -> torc
 
 @dataclass(frozen=True)
 class SurrogateValues:
-    """Reward surrogate, cost surrogate (per-step units) and mean KL of the actor's current parameters."""
+    """Reward surrogate, cost surrogate (per-step units) and mean KL of the actor's current parameters; with m
+    constraints ``costs`` holds each cost surrogate and ``cost`` their sum (one constraint: ``costs == (cost,)``)."""
 
     reward: float
     cost: float
     kl: float
+    costs: tuple[float, ...] = ()
+
+    def __post_init__(self) -> None:
+        if not self.costs:
+            object.__setattr__(self, "costs", (self.cost,))
 
     def is_finite(self) -> bool:
         return all(math.isfinite(v) for v in (self.reward, self.cost, self.kl))
@@ -58,6 +64,11 @@ def surrogate_values(actor: Actor, batch: Batch, adv: torch.Tensor | None = None
     ratio = torch.exp(dist.log_prob(batch.act) - batch.logp)
     kl = mean_kl(actor.distribution_from_params(batch.old_params), dist)
     reward = (ratio * adv).mean() - adv.mean()
+    if batch.adv_c.ndim == 2:  # m constraints: one cost surrogate per column
+        costs = (ratio[:, None] * batch.adv_c).mean(0) - batch.adv_c.mean(0)
+        reward, *costs, kl_value = distributed.weighted_mean(
+            torch.cat([reward[None], costs, kl[None]]), float(len(batch))).tolist()
+        return SurrogateValues(reward, sum(costs), kl_value, tuple(costs))
     cost = (ratio * batch.adv_c).mean() - batch.adv_c.mean()
     values = torch.stack([reward, cost, kl])
     reward, cost, kl_value = distributed.weighted_mean(values, float(len(batch))).tolist()
