@@ -9,6 +9,11 @@ derivative term (the rise of an EMA of J_c over ``pid_d_delay`` epochs), damping
 Each epoch: (1) lam from the measured episode cost (the run's cost form); (2) PPO on the mixed advantage:
 with ``pid_sum_norm`` (default) (A - lam A_c) / (1 + lam), as OmniSafe's CPPO-PID; with ``pid_diff_norm``
 (1 - lam) A - lam A_c with lam kept in [0, 1], as the paper's code; with neither A - lam A_c.
+Several constraints: one PID multiplier per constraint (each on its own J_c_i - d_i) and the advantage
+(A - sum_i lam_i A_c_i) / (1 + sum_i lam_i) (``pid_sum_norm``) or A - sum_i lam_i A_c_i (neither norm);
+``pid_diff_norm`` keeps one lam in [0, 1] and is refused with more than one constraint. The log's ``multiplier``
+is sum_i lam_i, ``multiplier_<key>`` each.
+
 Defaults: kp 0.1, ki 0.01, kd 0.01, delay 10, EMA 0.95 for both, penalty_max 100, init 0.001 (OmniSafe).
 """
 
@@ -20,13 +25,19 @@ from typing import Any
 
 import torch
 
-from cmdp.algorithms.base import Algorithm, clipped_surrogate_loss, lagrangian_advantage, measured_cost
+from cmdp.algorithms.base import (
+    Algorithm,
+    clipped_surrogate_loss,
+    constraint_columns,
+    lagrangian_advantage,
+    measured_costs,
+)
 from cmdp.algorithms.first_order import FirstOrderConfig, MinibatchOptimizer
 from cmdp.batch import Batch
 from cmdp.config import TrainConfig, setting
 from cmdp.errors import BadInputError
 from cmdp.policies import ActorCritic
-from cmdp.solvers.multipliers import PIDMultiplier, make_multiplier
+from cmdp.solvers.multipliers import MultiplierVector, PIDMultiplier, make_multiplier
 from cmdp.surrogates.objectives import surrogate_values
 
 
@@ -58,9 +69,14 @@ class CPPOPIDConfig(FirstOrderConfig):
             raise BadInputError(f"bad CPPO-PID setting: {err}") from err
 
 
-def pid_advantage(adv: torch.Tensor, adv_c: torch.Tensor, lam: float, sum_norm: bool,
+def pid_advantage(adv: torch.Tensor, adv_c: torch.Tensor, lam: float | list[float], sum_norm: bool,
                   diff_norm: bool) -> torch.Tensor:
-    """The advantage PPO maximises for multiplier ``lam`` (see the module docstring)."""
+    """The advantage PPO maximises for multiplier ``lam`` (m multipliers when ``adv_c`` is [N, m]; see the
+    module docstring)."""
+    if adv_c.ndim == 2:
+        if sum_norm:
+            return lagrangian_advantage(adv, adv_c, lam)
+        return adv - adv_c @ torch.as_tensor(list(lam), dtype=adv.dtype)
     if diff_norm:
         return (1.0 - lam) * adv - lam * adv_c
     if sum_norm:
@@ -70,15 +86,20 @@ def pid_advantage(adv: torch.Tensor, adv_c: torch.Tensor, lam: float, sum_norm: 
 
 class CPPOPID(Algorithm):
     Config = CPPOPIDConfig
+    max_constraints = None
 
     def __init__(self, agent: ActorCritic, config: CPPOPIDConfig, train: TrainConfig) -> None:
         super().__init__(agent, config, train)
+        if config.pid_diff_norm and train.n_costs > 1:
+            raise BadInputError(f"bad value for pid_diff_norm: True with {train.n_costs} constraints; valid: "
+                                "--no-pid-diff-norm (it keeps one multiplier in [0, 1])")
         self.learner = MinibatchOptimizer(agent, config, train)
-        self.multiplier = config.make_multiplier()
+        self.multiplier = MultiplierVector(config.make_multiplier, train.n_costs)
 
     def update(self, batch: Batch) -> dict[str, float]:
         cfg = self.config
-        lam = self.multiplier.update(measured_cost(batch, self.train), self.train.cost_limit)
+        lams = self.multiplier.update(measured_costs(batch, self.train), self.train.cost_limits())
+        lam = lams[0] if len(lams) == 1 else lams
         mixed = dataclasses.replace(
             batch, adv=pid_advantage(batch.adv, batch.adv_c, lam, cfg.pid_sum_norm, cfg.pid_diff_norm))
         clip = cfg.clip
@@ -86,7 +107,7 @@ class CPPOPID(Algorithm):
             mixed, lambda dist, mb: clipped_surrogate_loss(dist.log_prob(mb.act), mb.logp, mb.adv, clip))
         after = surrogate_values(self.agent.actor, batch)
         return {**metrics, "kl": after.kl, "surr_reward_actual": after.reward, "surr_cost_actual": after.cost,
-                "multiplier": lam}
+                "multiplier": sum(lams), **constraint_columns(self.train, "multiplier", lams)}
 
     def state_dict(self) -> dict[str, Any]:
         return {"learner": self.learner.state_dict(), "multiplier": self.multiplier.state_dict()}

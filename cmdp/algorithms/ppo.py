@@ -19,6 +19,7 @@ class PPOConfig(FirstOrderConfig):
 
 
 class PPO(Algorithm):
+    max_constraints = None  # it ignores the costs: any number are logged
     Config = PPOConfig
 
     def __init__(self, agent: ActorCritic, config: PPOConfig, train: TrainConfig) -> None:

@@ -34,6 +34,7 @@ def natural_gradient_step(data: SurrogateData, directions: NaturalDirections,
 class TRPO(SecondOrderAlgorithm):
     Config = TRPOConfig
     needs_cost_direction = False
+    max_constraints = None  # it ignores the costs: any number are logged
 
     def propose(self, data: SurrogateData, directions: NaturalDirections) -> ProposedStep:
         delta = self.config.target_kl

@@ -3,6 +3,9 @@
 Each epoch: (1) update the multiplier from the measured episode cost J_c against the limit d (Adam on
 -lam (J_c - d) as SafePO/OmniSafe by default, or the paper's eq. (12) projected step, by ``multiplier_rule``);
 (2) a TRPO step (natural gradient, KL and improvement line search) on the advantage (A - lam A_c)/(1 + lam).
+
+Several constraints: one multiplier per constraint, each from its own J_c_i and d_i, and the advantage
+(A - sum_i lam_i A_c_i) / (1 + sum_i lam_i); the log's ``multiplier`` is sum_i lam_i, ``multiplier_<key>`` each.
 """
 
 from __future__ import annotations
@@ -13,13 +16,14 @@ from typing import Any
 
 import torch
 
-from cmdp.algorithms.base import lagrangian_advantage, measured_cost
+from cmdp.algorithms.base import constraint_columns, lagrangian_advantage, measured_costs
 from cmdp.algorithms.ppo_lag import LagrangeConfig
 from cmdp.algorithms.second_order import ProposedStep, SecondOrderConfig
 from cmdp.algorithms.trpo import TRPO
 from cmdp.batch import Batch
 from cmdp.config import TrainConfig
 from cmdp.policies import ActorCritic
+from cmdp.solvers.multipliers import MultiplierVector
 from cmdp.surrogates import NaturalDirections, SurrogateData
 
 
@@ -32,19 +36,24 @@ class TRPOLagConfig(SecondOrderConfig, LagrangeConfig):
 
 class TRPOLag(TRPO):
     Config = TRPOLagConfig
+    max_constraints = None
 
     def __init__(self, agent: ActorCritic, config: TRPOLagConfig, train: TrainConfig) -> None:
         super().__init__(agent, config, train)
-        self.multiplier = config.make_multiplier()
-        self._lam = math.nan
+        self.multiplier = MultiplierVector(config.make_multiplier, train.n_costs)
+        self._lams = [math.nan] * train.n_costs
 
     def objective_advantage(self, batch: Batch) -> torch.Tensor:
-        self._lam = self.multiplier.update(measured_cost(batch, self.train), self.train.cost_limit)
-        return lagrangian_advantage(batch.adv, batch.adv_c, self._lam)
+        self._lams = self.multiplier.update(measured_costs(batch, self.train), self.train.cost_limits())
+        return lagrangian_advantage(batch.adv, batch.adv_c, self._lams[0] if len(self._lams) == 1 else self._lams)
 
     def propose(self, data: SurrogateData, directions: NaturalDirections) -> ProposedStep:
         step = super().propose(data, directions)
-        return ProposedStep(step.x, step.acceptance, step.case, multiplier=self._lam)
+        return ProposedStep(step.x, step.acceptance, step.case, multiplier=sum(self._lams))
+
+    def update(self, batch: Batch) -> dict[str, float | str]:
+        metrics = super().update(batch)
+        return {**metrics, **constraint_columns(self.train, "multiplier", self._lams)}
 
     def state_dict(self) -> dict[str, Any]:
         return {**super().state_dict(), "multiplier": self.multiplier.state_dict()}

@@ -3,13 +3,15 @@ the m-constraint algorithms reach the two-constraint optimum, while the same alg
 breaks the other limit. Scored exactly (dense policy evaluation of the actor's action probabilities per
 one-hot state) against the occupancy LP with two constraint rows, as tests/algorithms/test_second_order_learning.py
 scores one constraint; a Lagrangian method by the mixture of its last epochs' policies (its last iterate circles
-the saddle point), CPO by its final policy.
+the saddle point), CPO by the mixture of its last 5 epochs' policies (its final policy follows the epoch's
+sampled costs, whose noise at 4000 steps per epoch is about 0.1 here).
 """
 
 from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
+import pytest
 import torch
 
 from cmdp.algorithms import algorithm_class
@@ -73,3 +75,19 @@ def test_ppo_lag_reaches_the_two_constraint_optimum_where_one_constraint_breaks_
     alone, _ = learn("ppo_lag", ("cost_a",), 25, 250, PPO_LAG)
     reward_a, cost_a, cost_b = alone[-10:].mean(axis=0)
     assert cost_b > 2 * cmdp.cost_limits[1], (reward_a, cost_a, cost_b)
+
+
+CPO = {"target_kl": 0.02, "critic_minibatch": 512}
+
+
+@pytest.mark.slow
+def test_cpo_with_a_conic_backend_reaches_the_two_constraint_optimum(capsys):
+    """Catches CPO's m-constraint path (b [2, n], c [2], Clarabel chosen over the one-constraint analytic dual,
+    a line search checking both costs) failing to hold either limit, and the one-constraint run (cost_a only)
+    must break cost_b's limit."""
+    scores, cmdp = learn("cpo", KEYS, 25, 500, CPO)
+    assert "solver clarabel" in capsys.readouterr().out  # the notice: analytic takes one constraint
+    reward, *costs = scores[-5:].mean(axis=0)
+    assert_two_constraint_optimum(reward, np.array(costs), cmdp)
+    alone, _ = learn("cpo", ("cost_a",), 25, 500, CPO)
+    assert alone[-1][2] > 2 * cmdp.cost_limits[1], alone[-1]
