@@ -55,6 +55,15 @@ QUANTITIES = (Quantity("reward", "surr_reward_pred", "surr_reward_full", "surr_r
               Quantity("kl", "kl_pred", "kl_full", "kl", 2),
               Quantity("kl_fisher", "kl_pred_fisher", "kl_full", "kl", 2))
 PREDICTION_COLUMNS = tuple(q.pred for q in QUANTITIES)
+PER_CONSTRAINT_PREFIX = "surr_cost_pred_"
+
+
+def quantities(frame: pd.DataFrame) -> tuple[Quantity, ...]:
+    """QUANTITIES, then one ``cost_<key>`` quantity per constraint of the runs with several (``--cost-keys``):
+    b_i.x (``surr_cost_pred_<key>``) against ``surr_cost_full_<key>`` and ``surr_cost_actual_<key>``."""
+    keys = [c[len(PER_CONSTRAINT_PREFIX):] for c in frame.columns if str(c).startswith(PER_CONSTRAINT_PREFIX)]
+    return QUANTITIES + tuple(Quantity(f"cost_{k}", f"surr_cost_pred_{k}", f"surr_cost_full_{k}",
+                                       f"surr_cost_actual_{k}", 1) for k in keys)
 
 
 def prediction_stats(pred: np.ndarray, measured: np.ndarray) -> dict[str, float]:
@@ -98,13 +107,15 @@ def comparison_pairs(rows: pd.DataFrame, q: Quantity, comparison: str) -> tuple[
 def prediction_table(frame: pd.DataFrame, comparison: str = "full") -> pd.DataFrame:
     """Predicted against measured per (task, variant), for the variants that log a prediction: updates, then
     per quantity <name>_n, <name>_ratio, <name>_relerr (and <name>_sign for reward and cost), and
-    <name>_sample (which updates were used)."""
+    <name>_sample (which updates were used). Runs with several constraints add one cost_<key> quantity per
+    constraint (predicted against actual change of each cost surrogate, :func:`quantities`)."""
     records = []
+    every = quantities(frame)
     for (task, variant), rows in frame.groupby(GROUP, sort=True):
         if not any(has_values(rows, c) for c in PREDICTION_COLUMNS):
             continue
         record: dict[str, object] = {"task": task, "variant": variant, "updates": int(len(rows))}
-        for q in QUANTITIES:
+        for q in every:
             pred, measured, sample = comparison_pairs(rows, q, comparison)
             got = prediction_stats(pred, measured)
             if q.power != 1:

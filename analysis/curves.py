@@ -2,7 +2,8 @@
 
 Each task gets one figure: episode return and episode cost against environment steps, one line per variant
 (algorithm, or algorithm/solver), the mean over seeds with a band of +- one standard deviation (ddof=0), and
-the cost limit drawn as a dashed line on the cost panel.
+the cost limit drawn as a dashed line on the cost panel. Runs with several constraints (``--cost-keys``) get a
+second figure, ``<prefix>_<task>_costs``, with one cost panel per key and its limit.
 """
 
 from __future__ import annotations
@@ -61,7 +62,35 @@ def plot_learning_curves(frame: pd.DataFrame, out_dir: Path, smooth: int = 1,
         ax_r.set_ylabel(f"mean ± std over {_seeds_note(task_rows)}{smoothing}")
         ax_c.legend(fontsize=8, loc="best")
         result.files += save_figure(fig, out_dir, f"{prefix}_{task}")
+        keys = per_key_cost_columns(task_rows)
+        if keys:
+            result.files += _per_key_costs(task, task_rows, keys, out_dir, smooth, prefix, palette, styles)
     return result
+
+
+def per_key_cost_columns(rows: pd.DataFrame) -> list[str]:
+    """The cost keys of runs with several constraints: ``ep_cost_<key>`` columns that hold values."""
+    return [c[len("ep_cost_"):] for c in rows.columns if str(c).startswith("ep_cost_") and has_values(rows, c)]
+
+
+def _per_key_costs(task: str, task_rows: pd.DataFrame, keys: list[str], out_dir: Path, smooth: int, prefix: str,
+                   palette, styles) -> list[Path]:
+    """One cost panel per constraint key (``ep_cost_<key>``) with its limit (``cost_limit_<key>``); file
+    ``<prefix>_<task>_costs``."""
+    fig, axes = new_figure(1, len(keys))
+    for ax, key in zip(axes, keys, strict=True):
+        curves = seed_curves(task_rows, f"ep_cost_{key}", smooth)
+        for variant in sorted(task_rows["variant"].unique()):
+            _draw_band(ax, curves[curves["variant"] == variant], palette[variant], variant, styles[variant])
+        column = f"cost_limit_{key}"
+        if column in task_rows:
+            for limit in sorted({float(v) for v in numeric(task_rows, column).dropna()}):
+                ax.axhline(limit, color="black", ls="--", lw=1.0, label=f"{key} limit {limit:g}")
+        ax.set_title(f"{task}: episode {key}")
+        ax.set_xlabel("environment steps")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="best")
+    return save_figure(fig, out_dir, f"{prefix}_{task}_costs")
 
 
 def plot_multiplier(frame: pd.DataFrame, out_dir: Path, smooth: int = 1) -> FigureSet:

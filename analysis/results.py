@@ -60,13 +60,38 @@ def run_metadata(run_dir: Path) -> dict[str, object]:
         # Without a cell file nobody said whether the solver mattered, so report the configured one.
         "solver": cell.get("solver", config.get("solver", NO_SOLVER)),
         "seed": cell.get("seed", config.get("seed", -1)),
-        "cost_limit": config.get("cost_limit", float("nan")),
+        "cost_limit": _total_limit(config),
         "cost_form": config.get("cost_form", ""),
         "steps_per_epoch": config.get("steps_per_epoch", -1),
         "num_envs": config.get("num_envs", -1),
         "planned_steps": config.get("total_steps", -1),
         "status": run_status(run_dir),
+        **per_key_limits(config),
     }
+
+
+def cost_keys(config: dict) -> list[str]:
+    """The run's constraint cost keys (``--cost-keys``; ``["cost"]`` for runs from before it existed)."""
+    return [k.strip() for k in str(config.get("cost_keys", "cost")).split(",")]
+
+
+def _limits(config: dict) -> list[float]:
+    limit = config.get("cost_limit", float("nan"))
+    limits = [float(v) for v in limit] if isinstance(limit, list | tuple) else [float(limit)]
+    return limits * len(cost_keys(config)) if len(limits) == 1 else limits
+
+
+def _total_limit(config: dict) -> float:
+    """The run's cost limit; with several cost keys the sum of their limits (``ep_cost`` is the summed cost)."""
+    return float(sum(_limits(config)))
+
+
+def per_key_limits(config: dict) -> dict[str, float]:
+    """``cost_limit_<key>`` per constraint of a run with cost keys other than the default ``cost``."""
+    keys = cost_keys(config)
+    if keys == ["cost"]:
+        return {}
+    return {f"cost_limit_{k}": d for k, d in zip(keys, _limits(config), strict=True)}
 
 
 def load_run(run_dir: str | Path) -> pd.DataFrame:
@@ -83,6 +108,9 @@ def load_run(run_dir: str | Path) -> pd.DataFrame:
     frame = frame.rename(columns={c: f"metric_{c}" for c in frame.columns if c in CONFIG_COLUMNS})
     for i, key in enumerate(CONFIG_COLUMNS):
         frame.insert(i, key, [meta[key]] * len(frame))
+    for key in meta:  # the per-key limits of a run with several constraints (cost_limit_<key>)
+        if key not in CONFIG_COLUMNS and key not in frame:
+            frame[key] = [meta[key]] * len(frame)
     return frame
 
 
