@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any, ClassVar
 
@@ -9,6 +10,7 @@ import torch
 
 from cmdp.batch import Batch
 from cmdp.policies import ActorCritic
+from cmdp.surrogates.units import ConstraintValue, constraint_value
 
 if TYPE_CHECKING:  # annotations only: cmdp.config never needs the algorithms, nor they it, to import
     from cmdp.config import TrainConfig
@@ -52,6 +54,18 @@ def measured_cost(batch: Batch, train: TrainConfig) -> float:
     """J_c(pi_k) in the run's chosen form: undiscounted episode cost, or sum_t gamma^t c_t."""
     episodes = batch.episodes
     return episodes.cost if train.cost_form == "undiscounted" else episodes.discounted_cost
+
+
+def constraint_values(batch: Batch, train: TrainConfig) -> list[ConstraintValue]:
+    """The per-step c of each of the m constraints (``cmdp.surrogates.constraint_value`` per cost key, each
+    against its own limit)."""
+    episodes = batch.episodes
+    out = []
+    for i, limit in enumerate(train.cost_limits()):
+        one = dataclasses.replace(episodes, cost=episodes.costs[i], discounted_cost=episodes.discounted_costs[i],
+                                  costs=(episodes.costs[i],), discounted_costs=(episodes.discounted_costs[i],))
+        out.append(constraint_value(one, limit, train.cost_form, train.gamma))
+    return out
 
 
 def measured_costs(batch: Batch, train: TrainConfig) -> tuple[float, ...]:

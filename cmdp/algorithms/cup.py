@@ -17,6 +17,15 @@ Two stages per epoch, both minibatch Adam passes of :class:`~cmdp.algorithms.fir
 Stage 2 has its own KL budget (``cup_target_kl``, measured from pi_{k+1/2}) and pass count
 (``cup_update_iters``), logged as ``cup_stage2_iters``, and trains the actor only. The anchors' defect this
 fixes (stage 2 getting one pass) and every other departure: docs/algorithms.md section 6.
+
+**Several constraints** (``--cost-keys``, m of them). The projection step's derivation (a first-order
+expansion of each cost constraint J_c_i(pi) <= d_i around pi_k, dualised with nu_i >= 0, plus the KL proximity
+to pi_{k+1/2}) gives one penalty term per constraint:
+
+    mean(coef * ratio(s, a) sum_i nu_i A_c_i(s, a) + KL(pi_theta || pi_{k+1/2})[s]),
+
+with each nu_i <- clip(nu_i + nu_lr (J_c_i - d_i), 0, nu_max) from its own cost and limit (a constraint whose
+nu_i is 0 does not pull). ``multiplier`` logs sum_i nu_i, ``multiplier_<key>`` each nu_i.
 """
 
 from __future__ import annotations
@@ -28,13 +37,14 @@ from typing import Any
 import torch
 from torch.distributions import Distribution, kl_divergence
 
-from cmdp.algorithms.base import Algorithm, clipped_surrogate_loss, measured_cost
+from cmdp.algorithms.base import Algorithm, clipped_surrogate_loss, constraint_columns, measured_costs
 from cmdp.algorithms.first_order import FirstOrderConfig, MinibatchOptimizer
 from cmdp.algorithms.focops import CappedMultiplier, standardized
 from cmdp.batch import Batch
 from cmdp.config import TrainConfig, check_positive, setting
 from cmdp.errors import BadInputError
 from cmdp.policies import ActorCritic
+from cmdp.solvers.multipliers import MultiplierVector
 from cmdp.surrogates.objectives import surrogate_values
 
 
@@ -76,6 +86,7 @@ def cup_projection_loss(dist: Distribution, mid_dist: Distribution, act: torch.T
 
 class CUP(Algorithm):
     Config = CUPConfig
+    max_constraints = None
 
     def __init__(self, agent: ActorCritic, config: CUPConfig, train: TrainConfig) -> None:
         super().__init__(agent, config, train)
@@ -88,11 +99,12 @@ class CUP(Algorithm):
                                      target_kl=config.cup_target_kl, critic_lr=0.0, entropy_coef=0.0,
                                      kl_check_every=10)
         self.project = MinibatchOptimizer(agent, stage2, train)
-        self.nu = CappedMultiplier(config.nu_init, config.nu_lr, config.nu_max)
+        self.nu = MultiplierVector(lambda: CappedMultiplier(config.nu_init, config.nu_lr, config.nu_max),
+                                   train.n_costs)
 
     def update(self, batch: Batch) -> dict[str, float]:
         cfg, actor = self.config, self.agent.actor
-        nu = self.nu.update(measured_cost(batch, self.train), self.train.cost_limit)
+        nus = self.nu.update(measured_costs(batch, self.train), self.train.cost_limits())
         clip = cfg.clip
         stage1 = self.improve.run(
             batch, lambda dist, mb: clipped_surrogate_loss(dist.log_prob(mb.act), mb.logp, mb.adv, clip))
@@ -102,8 +114,11 @@ class CUP(Algorithm):
             mid_params = actor.dist_params(batch.obs)
         adv_c = standardized(batch.adv_c) if cfg.standardize_cost_adv else batch.adv_c
         # old_params -> pi_{k+1/2}: the KL term and the stage's early stop measure from it; logp stays pi_k's.
+        if adv_c.ndim == 1:
+            weight = nus[0] * self.coef
+        else:  # m constraints: one combined cost advantage sum_i nu_i A_c_i, weighted by coef
+            adv_c, weight = adv_c @ torch.as_tensor(nus, dtype=adv_c.dtype), self.coef
         projection = dataclasses.replace(batch, old_params=mid_params, adv_c=adv_c)
-        weight = nu * self.coef
 
         def loss(dist: Distribution, mb: Batch) -> torch.Tensor:
             mid_dist = actor.distribution_from_params(mb.old_params)
@@ -112,7 +127,8 @@ class CUP(Algorithm):
         stage2 = self.project.run(projection, loss)
         after = surrogate_values(actor, batch)
         return {**stage1, "kl": after.kl, "surr_reward_actual": after.reward, "surr_cost_actual": after.cost,
-                "multiplier": nu, "cup_stage1_iters": stage1["update_passes"],
+                "multiplier": sum(nus), **constraint_columns(self.train, "multiplier", nus),
+                "cup_stage1_iters": stage1["update_passes"],
                 "cup_stage2_iters": stage2["update_passes"], "cup_stage2_kl": stage2["kl"],
                 "cup_stage2_cost_change": after.cost - mid.cost}
 

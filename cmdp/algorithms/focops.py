@@ -18,6 +18,17 @@ already moved more than eta stops pulling (the per-state trust region). Each epo
 2. minibatch Adam passes on mean(l) (:class:`~cmdp.algorithms.first_order.MinibatchOptimizer`), stopping
    early once the batch's mean KL exceeds ``target_kl`` (delta = 0.02, as the authors).
 
+**Several constraints** (``--cost-keys``, m of them). The paper's derivation extends term by term: the
+nonparametric problem max_pi E_{pi}[A] s.t. E_{pi}[A_c_i] + (J_c_i - d_i) <= 0 (i = 1..m), KL(pi || pi_k) <= delta
+has the Lagrangian E_pi[A - sum_i nu_i A_c_i] - lambda KL(pi || pi_k) + const, whose maximiser is
+
+    pi*(a|s) = pi_k(a|s) exp((A(s,a) - sum_i nu_i A_c_i(s,a)) / lambda) / Z(s),
+
+so the projection loss is l above with the advantage A - sum_i nu_i A_c_i, and the dual has one coordinate
+per constraint: nu_i <- clip(nu_i + nu_lr (J_c_i - d_i), 0, nu_max), each from its own cost and limit (with
+``standardize_cost_adv`` each A_c_i is divided by its own std). ``multiplier`` logs sum_i nu_i,
+``multiplier_<key>`` each nu_i.
+
 Where this follows the paper, where the authors' code, and why: docs/algorithms.md section 5.
 """
 
@@ -30,13 +41,13 @@ from typing import Any
 import torch
 from torch.distributions import Distribution, kl_divergence
 
-from cmdp.algorithms.base import Algorithm, measured_cost
+from cmdp.algorithms.base import Algorithm, constraint_columns, measured_costs
 from cmdp.algorithms.first_order import FirstOrderConfig, MinibatchOptimizer
 from cmdp.batch import Batch
 from cmdp.config import TrainConfig, check_positive, setting
 from cmdp.errors import BadInputError
 from cmdp.policies import ActorCritic
-from cmdp.solvers.multipliers import make_multiplier
+from cmdp.solvers.multipliers import MultiplierVector, make_multiplier
 from cmdp.surrogates.objectives import surrogate_values
 
 
@@ -100,23 +111,31 @@ class CappedMultiplier:
 
 
 def standardized(x: torch.Tensor) -> torch.Tensor:
-    """x / std(x); a batch whose x is constant (e.g. no cost at all) stays all zeros, never NaN."""
+    """x / std(x) (``[N, m]``: each column by its own std); a batch whose x is constant (e.g. no cost at all)
+    stays all zeros, never NaN."""
+    if x.ndim == 2:
+        return x / x.std(dim=0).clamp_min(1e-8) if x.shape[0] > 1 else torch.zeros_like(x)
     return x / x.std().clamp_min(1e-8) if x.numel() > 1 else torch.zeros_like(x)
 
 
 class FOCOPS(Algorithm):
     Config = FOCOPSConfig
+    max_constraints = None
 
     def __init__(self, agent: ActorCritic, config: FOCOPSConfig, train: TrainConfig) -> None:
         super().__init__(agent, config, train)
         self.learner = MinibatchOptimizer(agent, config, train)
-        self.nu = CappedMultiplier(config.nu_init, config.nu_lr, config.nu_max)
+        self.nu = MultiplierVector(lambda: CappedMultiplier(config.nu_init, config.nu_lr, config.nu_max),
+                                   train.n_costs)
 
     def update(self, batch: Batch) -> dict[str, float]:
         cfg, actor = self.config, self.agent.actor
-        nu = self.nu.update(measured_cost(batch, self.train), self.train.cost_limit)
+        nus = self.nu.update(measured_costs(batch, self.train), self.train.cost_limits())
         adv_c = standardized(batch.adv_c) if cfg.standardize_cost_adv else batch.adv_c
-        lagrangian = dataclasses.replace(batch, adv=batch.adv - nu * adv_c)
+        if adv_c.ndim == 1:
+            lagrangian = dataclasses.replace(batch, adv=batch.adv - nus[0] * adv_c)
+        else:
+            lagrangian = dataclasses.replace(batch, adv=batch.adv - adv_c @ torch.as_tensor(nus, dtype=adv_c.dtype))
 
         def loss(dist: Distribution, mb: Batch) -> torch.Tensor:
             old = actor.distribution_from_params(mb.old_params)
@@ -129,7 +148,7 @@ class FOCOPS(Algorithm):
             per_state = kl_divergence(actor.distribution(batch.obs), old)
             inside = float((per_state <= cfg.focops_eta).float().mean())
         return {**metrics, "kl": after.kl, "surr_reward_actual": after.reward, "surr_cost_actual": after.cost,
-                "multiplier": nu, "focops_inside": inside}
+                "multiplier": sum(nus), "focops_inside": inside, **constraint_columns(self.train, "multiplier", nus)}
 
     def state_dict(self) -> dict[str, Any]:
         return {"learner": self.learner.state_dict(), "multiplier": self.nu.state_dict()}

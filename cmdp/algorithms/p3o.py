@@ -17,6 +17,14 @@ paper's (1 - gamma)(J_c - d); with the benchmarks' undiscounted episode cost it 
 mean episode length, the same conversion for that form. A_c is the batch's centred, *unstandardised* cost
 advantage: standardising it would break the units the gap term is added in.
 
+**Several constraints** (``--cost-keys``): one exact penalty per constraint, each with its own gap c_i,
+
+    L(theta) = L_clip^R(theta) + kappa * sum_i max(0, L_clip^C_i(theta) + c_i),
+
+so the penalised problem has the constrained optimum once kappa exceeds every optimal multiplier (the exact
+penalty result holds for each ReLU term). ``multiplier`` logs kappa times the summed shares of
+minibatch steps whose ReLU was active, ``multiplier_<key>`` per constraint, and ``constraint_c_<key>`` each c_i.
+
 Where SafePO's and OmniSafe's P3O differ from the paper (we follow the paper): docs/algorithms.md section 8.
 """
 
@@ -28,13 +36,12 @@ from typing import Any
 import torch
 from torch.distributions import Distribution
 
-from cmdp.algorithms.base import Algorithm, clipped_surrogate_loss
+from cmdp.algorithms.base import Algorithm, clipped_surrogate_loss, constraint_columns, constraint_values
 from cmdp.algorithms.first_order import FirstOrderConfig, MinibatchOptimizer
 from cmdp.batch import Batch
 from cmdp.config import TrainConfig, check_positive, setting
 from cmdp.policies import ActorCritic
 from cmdp.surrogates.objectives import surrogate_values
-from cmdp.surrogates.units import constraint_value
 
 
 @dataclass
@@ -72,6 +79,7 @@ def p3o_loss(logp: torch.Tensor, old_logp: torch.Tensor, adv: torch.Tensor, adv_
 
 class P3O(Algorithm):
     Config = P3OConfig
+    max_constraints = None
 
     def __init__(self, agent: ActorCritic, config: P3OConfig, train: TrainConfig) -> None:
         super().__init__(agent, config, train)
@@ -79,21 +87,33 @@ class P3O(Algorithm):
 
     def update(self, batch: Batch) -> dict[str, float]:
         cfg, train = self.config, self.train
-        gap = constraint_value(batch.episodes, train.cost_limit, train.cost_form, train.gamma)
+        gaps = constraint_values(batch, train)
+        gap = gaps[0]
         active = []
 
         def loss(dist: Distribution, mb: Batch) -> torch.Tensor:
-            value, on = p3o_loss(dist.log_prob(mb.act), mb.logp, mb.adv, mb.adv_c, gap.c, cfg.kappa, cfg.clip,
-                                 cfg.clip_cost)
-            active.append(on)
+            logp = dist.log_prob(mb.act)
+            if mb.adv_c.ndim == 1:
+                value, on = p3o_loss(logp, mb.logp, mb.adv, mb.adv_c, gap.c, cfg.kappa, cfg.clip, cfg.clip_cost)
+                active.append(on.reshape(1))
+                return value
+            value, ons = clipped_surrogate_loss(logp, mb.logp, mb.adv, cfg.clip), []
+            for i, g in enumerate(gaps):  # one exact penalty per constraint
+                cost = clipped_cost_surrogate(logp, mb.logp, mb.adv_c[:, i], cfg.clip if cfg.clip_cost else None)
+                value = value + cfg.kappa * torch.relu(cost + g.c)
+                ons.append((cost + g.c > 0).detach())
+            active.append(torch.stack(ons))
             return value
 
         metrics = self.learner.run(batch, loss)
         after = surrogate_values(self.agent.actor, batch)
-        share = float(torch.stack(active).float().mean()) if active else 0.0
+        shares = torch.stack(active).float().mean(0).tolist() if active else [0.0] * len(gaps)
         # The penalty's effective multiplier: kappa on the minibatch steps where the ReLU was active.
         return {**metrics, "kl": after.kl, "surr_reward_actual": after.reward, "surr_cost_actual": after.cost,
-                "multiplier": cfg.kappa * share, "constraint_c": gap.c}
+                "multiplier": cfg.kappa * sum(shares),
+                "constraint_c": max(g.c for g in gaps),
+                **constraint_columns(train, "multiplier", [cfg.kappa * s for s in shares]),
+                **constraint_columns(train, "constraint_c", [g.c for g in gaps])}
 
     def state_dict(self) -> dict[str, Any]:
         return {"learner": self.learner.state_dict()}

@@ -28,7 +28,7 @@ import numpy as np
 import torch
 
 from cmdp import distributed
-from cmdp.algorithms.base import Algorithm
+from cmdp.algorithms.base import Algorithm, constraint_values
 from cmdp.batch import Batch
 from cmdp.config import TrainConfig, check_positive, setting
 from cmdp.errors import BadInputError
@@ -37,14 +37,12 @@ from cmdp.solvers import CPOProblem, PCPOProblem, Solution, available_backends, 
 from cmdp.surrogates import (
     NO_PREDICTION,
     NOT_MEASURED,
-    ConstraintValue,
     NaturalDirections,
     SurrogateData,
     SurrogateValues,
     UpdateRecord,
     build_surrogates,
     constraint_metrics,
-    constraint_value,
     fisher_rows,
     get_flat,
     natural_directions,
@@ -285,18 +283,6 @@ class ProposedStep:
     case: str
     multiplier: float = NAN
     outcome: SolveOutcome | None = None
-
-
-def constraint_values(batch: Batch, train: TrainConfig) -> list[ConstraintValue]:
-    """The per-step c of each of the m constraints (``cmdp.surrogates.constraint_value`` per cost key, each
-    against its own limit)."""
-    episodes = batch.episodes
-    out = []
-    for i, limit in enumerate(train.cost_limits()):
-        one = dataclasses.replace(episodes, cost=episodes.costs[i], discounted_cost=episodes.discounted_costs[i],
-                                  costs=(episodes.costs[i],), discounted_costs=(episodes.discounted_costs[i],))
-        out.append(constraint_value(one, limit, train.cost_form, train.gamma))
-    return out
 
 
 def per_constraint_columns(train: TrainConfig, record: UpdateRecord) -> dict[str, float]:

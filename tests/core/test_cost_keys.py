@@ -67,11 +67,11 @@ def test_navigation_run_with_two_cost_terms_logs_both(tmp_path):
                                                          + float(row["multiplier_cost_vases_contact"]))
 
 
-@pytest.mark.parametrize("algo", ["ppo", "ppo_lag", "cppo_pid", "trpo", "trpo_lag", "cpo"])
+@pytest.mark.parametrize("algo", ["ppo", "ppo_lag", "cppo_pid", "p3o", "focops", "cup", "trpo", "trpo_lag", "cpo"])
 def test_every_m_constraint_algorithm_trains_on_two_keys(algo, tmp_path):
     """Catches an algorithm marked as taking m constraints whose update breaks on [N, m] cost advantages."""
     out = tmp_path / algo
-    flags = FAST if algo in ("ppo", "ppo_lag", "cppo_pid") else SECOND
+    flags = FAST if algo in ("ppo", "ppo_lag", "cppo_pid", "p3o", "focops", "cup") else SECOND
     assert main(["train", "--algo", algo, "--task", "TwoCostFork-v0", "--cost-keys", "cost_a,cost_b",
                  "--cost-limit", "1.5", "--out", str(out), *flags]) == 0
     table = rows(out / "progress.csv")
