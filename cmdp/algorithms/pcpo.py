@@ -10,11 +10,18 @@ Line search (backtracking 0.8): a trial passes when the mean KL is within the st
 max(delta, 1/2 x'Hx) (a projection that heads back to the feasible set may leave the reward step's trust
 region), the cost surrogate rose by at most max(-c, 0), and, when the current policy is feasible (c <= 0),
 the reward surrogate did not get worse (the anchors never check this). No trial passing keeps the policy.
+
+Several constraints (``--cost-keys``): the projection is onto the intersection of the m half-spaces
+b_i.x + c_i <= 0 (a QP); the analytic backend takes one, so a run on the default ``--solver analytic`` uses
+``clarabel`` (with a notice; ``osqp``, ``qpsolvers``, ``cvxpy`` also take m), as CPO does. The line search
+lets each cost surrogate rise by at most max(-c_i, 0); ``multiplier`` logs sum_i nu_i.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+
+import numpy as np
 
 from cmdp.algorithms.second_order import (
     Acceptance,
@@ -23,6 +30,7 @@ from cmdp.algorithms.second_order import (
     SecondOrderConfig,
     SolveOutcome,
     check_backends,
+    several_constraint_backends,
     solve_subproblem,
 )
 from cmdp.config import TrainConfig, setting
@@ -46,8 +54,10 @@ class PCPOConfig(SecondOrderConfig):
 class PCPO(SecondOrderAlgorithm):
     Config = PCPOConfig
     uses_solver = True
+    max_constraints = None
 
     def __init__(self, agent: ActorCritic, config: PCPOConfig, train: TrainConfig) -> None:
+        train = several_constraint_backends(train, "pcpo")
         check_backends(train, "pcpo")
         super().__init__(agent, config, train)
 
@@ -63,6 +73,10 @@ class PCPO(SecondOrderAlgorithm):
             return ProposedStep(None, None, "failed", outcome=outcome)
         solution = outcome.solution
         step_kl = solution.trust_constraint + delta  # 1/2 x'Hx of the projected step
-        acceptance = Acceptance(kl_max=max(delta, step_kl), cost_rise_max=max(-c, 0.0), reward_gain=c <= 0)
-        return ProposedStep(solution.x, acceptance, solution.case, multiplier=float(solution.nu),
+        if data.m == 1:
+            acceptance = Acceptance(kl_max=max(delta, step_kl), cost_rise_max=max(-c, 0.0), reward_gain=c <= 0)
+        else:
+            acceptance = Acceptance(kl_max=max(delta, step_kl), cost_rise_max=tuple(max(-ci, 0.0) for ci in c),
+                                    reward_gain=bool(np.all(c <= 0)))
+        return ProposedStep(solution.x, acceptance, solution.case, multiplier=float(np.sum(solution.nu)),
                             outcome=outcome)

@@ -1,8 +1,9 @@
 """--cost-keys / --cost-limit on the command line: bad input exits 2 naming the value and the valid ones; a
 navigation run with two of its cost terms trains and logs both; every algorithm that takes m constraints
-runs with two, and the others refuse them naming the ones that take several."""
+runs with two (all ten single-agent ones do); `cmdp eval` reports each key's cost."""
 
 import csv
+import json
 
 import pytest
 
@@ -39,16 +40,7 @@ def test_bad_cost_keys_and_limits_exit_2(argv, bad, valid, capsys, tmp_path):
     assert not (out / "progress.csv").exists()
 
 
-def test_an_algorithm_of_one_constraint_refuses_two(capsys, tmp_path):
-    """Catches an algorithm that takes one constraint silently using only the first key (or their sum)."""
-    code = main(["train", "--algo", "pcpo", "--task", "TwoCostFork-v0", "--cost-keys", "cost_a,cost_b",
-                 "--out", str(tmp_path / "r"), *SECOND])
-    assert code == 2
-    err = capsys.readouterr().err
-    assert "pcpo takes 1" in err and "ppo_lag" in err and "cpo" in err
-
-
-def test_navigation_run_with_two_cost_terms_logs_both(tmp_path):
+def test_navigation_run_with_two_cost_terms_logs_both(tmp_path, capsys):
     """The issue's navigation case: PPO-L on SafetyPointGoal2-v0 constrained on hazards and on vase contact,
     one multiplier each; progress.csv keeps ep_cost (the sum of the two) beside ep_cost_<key> per key."""
     out = tmp_path / "nav"
@@ -65,9 +57,15 @@ def test_navigation_run_with_two_cost_terms_logs_both(tmp_path):
             assert float(row[f"multiplier_{key}"]) >= 0
         assert float(row["multiplier"]) == pytest.approx(float(row["multiplier_cost_hazards"])
                                                          + float(row["multiplier_cost_vases_contact"]))
+    capsys.readouterr()
+    assert main(["eval", str(out), "--episodes", "1"]) == 0  # the saved policy has a 2-head cost critic
+    result = json.loads(capsys.readouterr().out)
+    assert result["cost_mean"] == pytest.approx(result["cost_mean_cost_hazards"]
+                                                + result["cost_mean_cost_vases_contact"])
 
 
-@pytest.mark.parametrize("algo", ["ppo", "ppo_lag", "cppo_pid", "p3o", "focops", "cup", "trpo", "trpo_lag", "cpo"])
+@pytest.mark.parametrize("algo", ["ppo", "ppo_lag", "cppo_pid", "p3o", "focops", "cup", "trpo", "trpo_lag", "cpo",
+                                  "pcpo"])
 def test_every_m_constraint_algorithm_trains_on_two_keys(algo, tmp_path):
     """Catches an algorithm marked as taking m constraints whose update breaks on [N, m] cost advantages."""
     out = tmp_path / algo
@@ -78,7 +76,7 @@ def test_every_m_constraint_algorithm_trains_on_two_keys(algo, tmp_path):
     assert {"ep_cost_cost_a", "ep_cost_cost_b"} <= set(table[0])
     assert float(table[-1]["ep_cost"]) == pytest.approx(float(table[-1]["ep_cost_cost_a"])
                                                         + float(table[-1]["ep_cost_cost_b"]))
-    if algo == "cpo":
+    if algo in ("cpo", "pcpo"):
         assert table[-1]["solver_backend"] == "clarabel"
         assert {"c_cost_a", "c_cost_b", "surr_cost_pred_cost_a", "surr_cost_actual_cost_b"} <= set(table[0])
 
