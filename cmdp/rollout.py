@@ -160,10 +160,12 @@ class Collector:
         """Means over the episodes finished this epoch (on all ranks); when none finished, over the last
         ``window`` finished ones (of each rank); when none has ever finished, the running sums of the episodes
         in progress (a lower bound). ``count`` is the number finished this epoch over all ranks."""
-        m = self.m
+        E = len(self._ep_ret)
+        ep_cost, ep_disc_cost = self._ep_cost.reshape(E, -1), self._ep_disc_cost.reshape(E, -1)  # [E, m]
+        m = ep_cost.shape[1]
         width = 4 if m == 1 else 4 + 2 * m
-        in_progress = np.column_stack([self._ep_ret, self._ep_cost.sum(1), self._ep_len.astype(np.float64),
-                                       self._ep_disc_cost.sum(1), *([self._ep_cost, self._ep_disc_cost] * (m > 1))])
+        in_progress = np.column_stack([self._ep_ret, ep_cost.sum(1), self._ep_len.astype(np.float64),
+                                       ep_disc_cost.sum(1), *([ep_cost, ep_disc_cost] * (m > 1))])
         # One all-reduce of (sums, count) of the three candidate sets; every rank then makes the same choice.
         totals = distributed.all_reduce_sum(torch.from_numpy(np.stack([
             _sums_and_count(np.asarray(finished, dtype=np.float64).reshape(-1, width)),
