@@ -36,8 +36,9 @@ import math
 
 import numpy as np
 
+from cmdp.solvers.active_set import project_exact
 from cmdp.solvers.reduction import Metric, ProjectionCoords, TrustRegionCoords
-from cmdp.solvers.registry import Backend, Primitive, UnsupportedProblemError, register_backend
+from cmdp.solvers.registry import ActionAnswer, Backend, Primitive, UnsupportedProblemError, register_backend
 
 # g is treated as parallel to b when the squared sine of their angle (in H) is below this; it is below the
 # rank tolerance of the span coordinates (cmdp.solvers.reduction), so a direction the span keeps is never
@@ -113,10 +114,12 @@ def cpo_dual(g: np.ndarray, b: np.ndarray, c: float, delta: float) -> tuple[np.n
 
 @register_backend
 class AnalyticBackend(Backend):
-    """Closed forms (m = 1 only): the CPO dual, the recovery step, the PCPO projection."""
+    """Closed forms (m = 1 only): the CPO dual, the recovery step, the PCPO projection; and the batched action
+    projection (any number of rows: closed form for one, the exact active-set method of
+    :mod:`cmdp.solvers.active_set` for several; ``max_constraints`` applies to CPO and PCPO only)."""
 
     name = "analytic"
-    problems = ("cpo", "pcpo")
+    problems = ("cpo", "pcpo", "actions")
     supports_full = False
     max_constraints = 1
 
@@ -155,6 +158,17 @@ class AnalyticBackend(Backend):
             return Primitive(coords.y0.copy(), 0.0, np.zeros(1), STATUS, ok=True, infeasible=True)
         nu = violation / s
         return Primitive(coords.y0 - nu * b, 0.0, np.array([nu]), STATUS, ok=True)
+
+
+    def project_actions(self, mu: np.ndarray, G: np.ndarray, h: np.ndarray, **options: object) -> ActionAnswer:
+        """All E envs at once (vectorised); option ``max_iter`` caps the active-set iterations."""
+        unknown = sorted(set(options) - {"max_iter"})
+        if unknown:
+            raise ValueError(f"unknown analytic action-projection options {unknown}; valid: ['max_iter']")
+        max_iter = options.get("max_iter")
+        x, nu, relax, infeasible, converged = project_exact(mu, G, h, None if max_iter is None else int(max_iter))
+        status = tuple("active-set" if c else "active-set: iteration limit" for c in converged)
+        return ActionAnswer(x, nu, relax, infeasible, converged, status)
 
 
 def _no_options(options: dict[str, object]) -> None:

@@ -14,6 +14,7 @@ import clarabel
 import numpy as np
 import scipy.sparse as sp
 
+from cmdp.solvers.active_set import relaxed_bound
 from cmdp.solvers.reduction import Metric, ProjectionCoords, TrustRegionCoords
 from cmdp.solvers.registry import Backend, Primitive, register_backend
 
@@ -79,8 +80,24 @@ def _soc_rows(R: sp.spmatrix, delta: float, extra_cols: int = 0) -> tuple[sp.spm
 @register_backend
 class ClarabelBackend(Backend):
     name = "clarabel"
-    problems = ("cpo", "pcpo")
+    problems = ("cpo", "pcpo", "actions")
     polishable = True
+
+    def project_one(
+        self, mu: np.ndarray, G: np.ndarray, h: np.ndarray, **options: object
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, bool, str]:
+        """One env of the action projection; an empty set gets the least-violation point: p* from
+        min 1/2 |t|^2 s.t. G a - t <= h over (a, t), then the projection onto {G a <= h + p*}."""
+        M, k = G.shape
+        x, nu, ok, infeasible, status = _action_qp(mu, G, h, options)
+        if not infeasible:
+            return x, nu, np.zeros(M), False, ok, status
+        P = sp.block_diag([sp.csc_matrix((k, k)), sp.identity(M)], format="csc")
+        A = sp.hstack([sp.csc_matrix(G), -sp.identity(M)], format="csc")
+        sol, _ = _run(P, np.zeros(k + M), A, h, [clarabel.NonnegativeConeT(M)], options)
+        p = np.maximum(G @ np.asarray(sol.x[:k], float) - h, 0.0)
+        x, nu, ok, still, relaxed = _action_qp(mu, G, relaxed_bound(G, h, mu, p), options)
+        return x, nu, p, True, ok and not still, f"{status}; least violation: {relaxed}"
 
     def trust_region_lp(self, coords: TrustRegionCoords, **options: object) -> Primitive:
         B, c, k, m = coords.B, coords.c, coords.g.size, coords.c.size
@@ -172,3 +189,17 @@ class ClarabelBackend(Backend):
             ok=_final(status) in _SOLVED,
             almost=_final(status) in _ALMOST,
         )
+
+
+def _action_qp(mu: np.ndarray, G: np.ndarray, h: np.ndarray,
+               options: dict[str, object]) -> tuple[np.ndarray, np.ndarray, bool, bool, str]:
+    """min 1/2 |x - mu|^2 s.t. G x <= h: (x, nu, ok, infeasible, status); x = mu where Clarabel gave nothing."""
+    k, M = mu.size, h.size
+    sol, status = _run(sp.identity(k, format="csc"), -mu, sp.csc_matrix(G), h, [clarabel.NonnegativeConeT(M)],
+                       options)
+    if _final(status) in _INFEASIBLE:
+        return mu.copy(), np.zeros(M), True, True, status
+    x = np.asarray(sol.x, float)
+    if x.size != k or not np.all(np.isfinite(x)):
+        return mu.copy(), np.zeros(M), False, False, status
+    return x, np.maximum(np.asarray(sol.z, float), 0.0), _final(status) in _SOLVED, False, status

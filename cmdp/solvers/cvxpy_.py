@@ -16,6 +16,7 @@ import warnings
 import cvxpy as cp
 import numpy as np
 
+from cmdp.solvers.active_set import relaxed_bound
 from cmdp.solvers.reduction import Metric, ProjectionCoords, TrustRegionCoords
 from cmdp.solvers.registry import Backend, Primitive, register_backend
 
@@ -82,7 +83,7 @@ def _inaccurate(problem: cp.Problem, variable: cp.Variable) -> bool:
 @register_backend
 class CvxpyBackend(Backend):
     name = "cvxpy"
-    problems = ("cpo", "pcpo")
+    problems = ("cpo", "pcpo", "actions")
     reduced_system = "cholesky"
     self_relaxing = True
     polishable = True
@@ -135,6 +136,26 @@ class CvxpyBackend(Backend):
         if relaxed.infeasible:
             return _nan_result(k, m, relaxed.status + " (after relaxation)", ok=False, infeasible=False)
         return dataclasses.replace(relaxed, infeasible=True, relaxation=relaxation)
+
+    def project_one(
+        self, mu: np.ndarray, G: np.ndarray, h: np.ndarray, solver: str | None = None, **options: object
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, bool, str]:
+        """The reference action projection, written as the problem reads; an empty set: p* = (G a - h)_+ at
+        the minimiser of |(G a - h)_+|^2, then the projection onto {G a <= h + p*}."""
+        M, k = G.shape
+        result = self._project(mu, G, -h, Metric(k), solver, options)
+        if not result.infeasible:
+            ok = result.ok or result.almost
+            x = result.y if ok else mu.copy()
+            return x, np.maximum(result.nu, 0.0) if ok else np.zeros(M), np.zeros(M), False, result.ok, result.status
+        a = cp.Variable(k)
+        status, ok, _ = _solve(cp.Problem(cp.Minimize(cp.sum_squares(cp.pos(G @ a - h)))), solver, options)
+        p = np.maximum(G @ a.value - h, 0.0) if a.value is not None else np.zeros(M)
+        relaxed = self._project(mu, G, -relaxed_bound(G, h, mu, p), Metric(k), solver, options)
+        good = (relaxed.ok or relaxed.almost) and not relaxed.infeasible
+        x = relaxed.y if good else mu.copy()
+        nu = np.maximum(relaxed.nu, 0.0) if good else np.zeros(M)
+        return x, nu, p, True, ok and relaxed.ok, f"{result.status}; least violation: {relaxed.status}"
 
     @staticmethod
     def _project(

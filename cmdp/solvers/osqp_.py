@@ -14,6 +14,7 @@ import osqp
 import scipy.sparse as sp
 
 from cmdp.solvers._quiet import quiet_stdout
+from cmdp.solvers.active_set import relaxed_bound
 from cmdp.solvers.reduction import ProjectionCoords
 from cmdp.solvers.registry import Backend, Primitive, register_backend
 
@@ -34,8 +35,25 @@ DEFAULT_SETTINGS = {
 @register_backend
 class OSQPBackend(Backend):
     name = "osqp"
-    problems = ("pcpo",)
+    problems = ("pcpo", "actions")
     polishable = True
+
+    def project_one(
+        self, mu: np.ndarray, G: np.ndarray, h: np.ndarray, **options: object
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, bool, str]:
+        """One env of the action projection; an empty set gets the least-violation point: p* from
+        min 1/2 |t|^2 s.t. G a - t <= h over (a, t), then the projection onto {G a <= h + p*}."""
+        M, k = G.shape
+        x, nu, ok, infeasible, status = _action_qp(mu, G, h, options)
+        if not infeasible:
+            return x, nu, np.zeros(M), False, ok, status
+        P = sp.block_diag([sp.csc_matrix((k, k)), sp.identity(M)], format="csc")
+        A = sp.hstack([sp.csc_matrix(G), -sp.identity(M)], format="csc")
+        sol = _osqp(P, np.zeros(k + M), A, np.full(M, -np.inf), h, options)
+        a = np.asarray(sol.x[:k], float)
+        p = np.maximum(G @ a - h, 0.0)
+        x, nu, ok, still, relaxed = _action_qp(mu, G, relaxed_bound(G, h, mu, p), options)
+        return x, nu, p, True, ok and not still, f"{status}; least violation: {relaxed}"
 
     def projection(self, coords: ProjectionCoords, **options: object) -> Primitive:
         k, m = coords.y0.size, coords.c.size
@@ -73,3 +91,34 @@ class OSQPBackend(Backend):
             ok=ok,
             almost=almost,
         )
+
+
+def _osqp(P: sp.csc_matrix, q: np.ndarray, A: sp.csc_matrix, lower: np.ndarray, upper: np.ndarray,
+          options: dict[str, object]) -> object:
+    solver = osqp.OSQP()
+    try:
+        solver.setup(sp.triu(P, format="csc"), q, A, lower, upper, **{**ACTION_SETTINGS, **options})
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"bad OSQP settings {sorted(options)}: {err}") from err
+    with quiet_stdout():
+        return solver.solve(raise_error=False)
+
+
+# For the action projection OSQP itself decides feasibility, so its infeasibility test keeps a usable
+# tolerance (at 1e-12 it runs to the iteration limit on clearly empty sets).
+ACTION_SETTINGS = {**DEFAULT_SETTINGS, "eps_prim_inf": 1e-7, "eps_dual_inf": 1e-7}
+
+
+def _action_qp(mu: np.ndarray, G: np.ndarray, h: np.ndarray,
+               options: dict[str, object]) -> tuple[np.ndarray, np.ndarray, bool, bool, str]:
+    """min 1/2 |x - mu|^2 s.t. G x <= h: (x, nu, ok, infeasible, status); x = mu where OSQP gave nothing."""
+    k, M = mu.size, h.size
+    sol = _osqp(sp.identity(k, format="csc"), -mu, sp.csc_matrix(G), np.full(M, -np.inf), h, options)
+    status = str(sol.info.status)
+    if sol.info.status_val == osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE:
+        return mu.copy(), np.zeros(M), True, True, status
+    x = np.asarray(sol.x, float)
+    if not np.all(np.isfinite(x)):
+        return mu.copy(), np.zeros(M), False, False, status
+    ok = sol.info.status_val == osqp.SolverStatus.OSQP_SOLVED
+    return x, np.maximum(np.asarray(sol.y, float), 0.0), ok, False, status

@@ -52,6 +52,24 @@ class Primitive:
     polished: bool = False  # set by cmdp.solvers.polish when it certified a KKT point
 
 
+@dataclass(frozen=True)
+class ActionAnswer:
+    """What a backend's batched action projection (problem kind "actions") returns for E envs.
+
+    ``x`` [E, k] the projections (for an infeasible env: the least-violation point, the projection onto
+    {G x <= h + p*}), ``nu`` [E, M] >= 0 the multipliers of the rows (of the relaxed rows when infeasible),
+    ``relaxation`` [E, M] the p* (zeros for a feasible env), ``infeasible`` [E] and ``ok`` [E] (the solver
+    reached its accuracy) booleans, ``status`` the backend's own status per env.
+    """
+
+    x: np.ndarray
+    nu: np.ndarray
+    relaxation: np.ndarray
+    infeasible: np.ndarray
+    ok: np.ndarray
+    status: tuple[str, ...]
+
+
 class Backend:
     """Base of all backends. Subclasses set the class attributes and implement the primitives they support.
 
@@ -62,7 +80,7 @@ class Backend:
     """
 
     name: ClassVar[str]
-    problems: ClassVar[tuple[str, ...]]  # subset of ("cpo", "pcpo")
+    problems: ClassVar[tuple[str, ...]]  # subset of ("cpo", "pcpo", "actions")
     reduced_system: ClassVar[str] = "orthonormal"  # or "cholesky"
     supports_full: ClassVar[bool] = True
     max_constraints: ClassVar[int | None] = None
@@ -78,6 +96,26 @@ class Backend:
         raise NotImplementedError
 
     def projection(self, coords: ProjectionCoords, **options: object) -> Primitive:
+        raise NotImplementedError
+
+    def project_actions(self, mu: np.ndarray, G: np.ndarray, h: np.ndarray, **options: object) -> ActionAnswer:
+        """Problem kind "actions": per env e, argmin 1/2 |x - mu[e]|^2 s.t. G[e] x <= h[e] (mu [E, k],
+        G [E, M, k], h [E, M], box bounds already folded in as rows, h finite). By default env by env with
+        :meth:`project_one`; a backend that vectorises over E overrides this."""
+        rows = [self.project_one(mu[e], G[e], h[e], **options) for e in range(mu.shape[0])]
+        return ActionAnswer(
+            x=np.stack([r[0] for r in rows]),
+            nu=np.stack([r[1] for r in rows]),
+            relaxation=np.stack([r[2] for r in rows]),
+            infeasible=np.array([r[3] for r in rows], dtype=bool),
+            ok=np.array([r[4] for r in rows], dtype=bool),
+            status=tuple(r[5] for r in rows),
+        )
+
+    def project_one(
+        self, mu: np.ndarray, G: np.ndarray, h: np.ndarray, **options: object
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, bool, str]:
+        """One env of :meth:`project_actions`: (x [k], nu [M], relaxation [M], infeasible, ok, status)."""
         raise NotImplementedError
 
 
@@ -117,7 +155,7 @@ def unavailable() -> dict[str, str]:
 
 
 def get_backend(name: str, problem_kind: str) -> Backend:
-    """The backend ``name`` for a "cpo" or "pcpo" problem, or a clear error listing those that can."""
+    """The backend ``name`` for a "cpo", "pcpo" or "actions" problem, or a clear error listing those that can."""
     backends = registered()
     able = sorted(b.name for b in backends.values() if problem_kind in b.problems)
     if name not in backends:

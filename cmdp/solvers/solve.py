@@ -22,7 +22,8 @@ def _kind(problem: object) -> str:
 def available_backends(problem_type: type | str | None = None) -> list[str]:
     """Installed backend names, optionally only those that take ``problem_type``.
 
-    ``problem_type`` may be CPOProblem, PCPOProblem, "cpo" or "pcpo".
+    ``problem_type`` may be CPOProblem, PCPOProblem, "cpo", "pcpo" or "actions" (the action projection,
+    :func:`cmdp.solvers.solve_action_projection`).
     """
     backends = registered()
     if problem_type is None:
@@ -31,8 +32,9 @@ def available_backends(problem_type: type | str | None = None) -> list[str]:
         kind = problem_type.lower()
     else:
         kind = {CPOProblem: "cpo", PCPOProblem: "pcpo"}.get(problem_type, "")
-    if kind not in ("cpo", "pcpo"):
-        raise ValueError(f"problem_type must be CPOProblem, PCPOProblem, 'cpo' or 'pcpo', got {problem_type!r}")
+    if kind not in ("cpo", "pcpo", "actions"):
+        raise ValueError(
+            f"problem_type must be CPOProblem, PCPOProblem, 'cpo', 'pcpo' or 'actions', got {problem_type!r}")
     return sorted(name for name, b in backends.items() if kind in b.problems)
 
 
