@@ -60,6 +60,13 @@ class Policy:
     epoch: int
     run_dir: Path
 
+    def make_env(self, **kwargs: Any) -> gym.Env:
+        """A fresh env of the run's task as the run trained on it: wrapped in the run's saved safety layer when
+        it trained with ``--safety-layer`` (``kwargs`` go to ``gymnasium.make``, e.g. render_mode)."""
+        from cmdp.safety_layer import wrap_for_run
+
+        return wrap_for_run(gym.make(self.config.task, **kwargs), self.config, self.run_dir)
+
     def act(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
         """The action for one observation ``[obs_dim]`` (or actions ``[N, ...]`` for a batch ``[N, obs_dim]``):
         the mean (Gaussian) or most likely (categorical) action when ``deterministic``, else a sample (torch's

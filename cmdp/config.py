@@ -54,6 +54,12 @@ def _backends() -> tuple[str, ...]:
     return tuple(BACKEND_MODULES)
 
 
+def _action_backends() -> tuple[str, ...]:
+    from cmdp.solvers.projection import ACTION_BACKENDS  # numpy-only; read when the flags are built
+
+    return ACTION_BACKENDS
+
+
 def _activations() -> tuple[str, ...]:
     from cmdp.policies.networks import ACTIVATIONS  # torch; read when the flags are built
 
@@ -98,6 +104,20 @@ class TrainConfig:
                                    choices=lambda: ("", *_backends()), metavar="BACKEND")
     tensorboard: bool = setting(True, "also write TensorBoard scalars to RUN_DIR/tensorboard")
     progress_bar: bool = setting(True, "show a progress bar with the latest return and cost")
+    safety_layer: bool = setting(False, "project every sampled action onto the one-step linearised state-wise "
+                                 "constraints before the env sees it (Dalal et al. 2018, docs/safety_layer.md); "
+                                 "needs a task reporting info['constraint_values']")
+    safety_pretrain_steps: int = setting(20_000, "safety layer: random-action env steps its constraint models are "
+                                         "fitted on before training")
+    safety_fit_epochs: int = setting(20, "safety layer: Adam passes over the pre-training transitions")
+    safety_hidden: tuple[int, ...] = setting((32, 32), "safety layer: hidden layer sizes of each constraint's "
+                                             "model g_i(s), comma-separated", metavar="N,N,...")
+    safety_margin: float = setting(0.01, "safety layer: slack asked of each linearised constraint, "
+                                   "c_i(s) + g_i(s)'a <= -margin, in constraint units (>= 0)")
+    safety_backend: str = setting("analytic", "safety layer: backend of the per-step action projection",
+                                  choices=_action_backends)
+    safety_log: bool = setting(False, "safety layer: also put each step's action shift, number of active "
+                               "constraints and projection status into the step's info")
 
     def validate(self) -> None:
         """Refuse bad values early, naming the bad value and the valid ones. The algorithm name is the
@@ -121,6 +141,15 @@ class TrainConfig:
         _require(self.checkpoint_every > 0, "checkpoint_every", self.checkpoint_every, "a positive integer")
         _require(all(h > 0 for h in self.hidden), "hidden", self.hidden,
                  "positive layer sizes, e.g. 64,64")
+        _require(self.safety_pretrain_steps >= 2, "safety_pretrain_steps", self.safety_pretrain_steps,
+                 "an integer >= 2")
+        _require(self.safety_fit_epochs > 0, "safety_fit_epochs", self.safety_fit_epochs, "a positive integer")
+        _require(len(self.safety_hidden) > 0 and all(h > 0 for h in self.safety_hidden), "safety_hidden",
+                 self.safety_hidden, "positive layer sizes, e.g. 32,32")
+        _require(math.isfinite(self.safety_margin) and self.safety_margin >= 0, "safety_margin", self.safety_margin,
+                 "a finite number >= 0")
+        if self.safety_backend not in _action_backends():
+            raise choice_error("safety layer backend", self.safety_backend, list(_action_backends()))
         from cmdp.policies.networks import ACTIVATIONS
 
         if self.activation not in ACTIVATIONS:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import difflib
+from collections.abc import Callable
 
 import gymnasium as gym
 import numpy as np
@@ -27,13 +28,15 @@ def check_task(task: str) -> None:
     raise BadInputError(f"unknown task {task!r}; {hint}valid: {', '.join(known)}")
 
 
-def make_vector_env(task: str, num_envs: int, mode: str = "sync", **env_kwargs) -> gym.vector.VectorEnv:
+def make_vector_env(task: str, num_envs: int, mode: str = "sync", wrapper: Callable[[gym.Env], gym.Env] | None = None,
+                    **env_kwargs) -> gym.vector.VectorEnv:
     """``num_envs`` copies of ``task`` that reset themselves in the same step an episode ends
     (``AutoresetMode.SAME_STEP``): the final observation and info of an ended episode come in
-    ``infos["final_obs"]`` / ``infos["final_info"]``."""
+    ``infos["final_obs"]`` / ``infos["final_info"]``. ``wrapper`` (e.g. the safety layer) wraps each copy."""
     check_task(task)
     vector_cls = gym.vector.SyncVectorEnv if mode == "sync" else gym.vector.AsyncVectorEnv
-    fns = [lambda: gym.make(task, **env_kwargs) for _ in range(num_envs)]
+    wrap = wrapper or (lambda env: env)
+    fns = [lambda: wrap(gym.make(task, **env_kwargs)) for _ in range(num_envs)]
     return vector_cls(fns, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
 
 

@@ -1,5 +1,6 @@
 """Deterministic evaluation (mean action) of a run's latest checkpoint, on fresh environments (never the
-training ones), and recording a policy as a GIF/MP4."""
+training ones), and recording a policy as a GIF/MP4. A run trained with ``--safety-layer`` is evaluated and
+recorded through the same layer (its saved constraint model), as it was trained."""
 
 from __future__ import annotations
 
@@ -21,7 +22,7 @@ def evaluate(run_dir: str | Path, episodes: int = 10, seed: int = 12345,
     if episodes < 1:
         raise BadInputError(f"bad value for episodes: {episodes}; valid: a positive integer")
     policy = load(run_dir, trust_checkpoint=trust_checkpoint)
-    env = gym.make(policy.config.task)
+    env = policy.make_env()  # with the run's safety layer when it trained with one
     results = []
     for k in range(episodes):
         obs, _ = env.reset(seed=seed + k)
@@ -50,7 +51,8 @@ def record(out: str | Path, run_dir: str | Path | None = None, task: str | None 
     task = task or (policy.config.task if policy else None)
     if task is None:
         raise BadInputError("render needs a run directory or --task")
-    env = gym.make(task, render_mode="rgb_array")
+    env = policy.make_env(render_mode="rgb_array") if policy and task == policy.config.task else gym.make(
+        task, render_mode="rgb_array")
     env.action_space.seed(seed)
     obs, _ = env.reset(seed=seed)
     frames = []

@@ -55,6 +55,7 @@ class Collector:
         self._ep_disc_cost = np.zeros(self.num_envs)
         self._ep_len = np.zeros(self.num_envs, dtype=np.int64)
         self.recent: deque[Episode] = deque(maxlen=window)
+        self.last_cost_sum = 0.0  # sum of the step costs of the last collected epoch (this rank's envs)
 
     def collect(self, steps_per_env: int) -> Batch:
         """Run ``steps_per_env`` steps in every env (``steps_per_env * num_envs`` samples)."""
@@ -103,6 +104,7 @@ class Collector:
                     self._ep_ret[i] = self._ep_cost[i] = self._ep_disc_cost[i] = 0.0
                     self._ep_len[i] = 0
 
+        self.last_cost_sum = float(cost.sum())
         for _ in range(T, rounds):
             exchange.step(None)  # a rank with fewer steps this epoch joins the others' exchanges
         exchange.finish()

@@ -7,6 +7,7 @@ evaluation, the commands, the benchmark runner and the analysis.
       checkpoints/epoch_000012.pt    everything a resumed run needs; the latest is found by epoch number
       tensorboard/               TensorBoard scalars of progress.csv
       eval.json                  written by ``cmdp eval``
+      safety_layer.pt            the safety layer's constraint model (``--safety-layer``), safety_layer_fit.json its fit
     GRID_DIR/                    a benchmark grid (``cmdp benchmark --out GRID_DIR``)
       runs/<cell>/               one run directory per cell, plus cell.json, log.txt, DONE.json or error.txt
       results.csv, summary.csv   the tidy table of every epoch of every cell; one status row per cell
@@ -26,6 +27,8 @@ PROGRESS_FILE = "progress.csv"
 CHECKPOINTS_FOLDER = "checkpoints"
 TENSORBOARD_FOLDER = "tensorboard"
 EVAL_FILE = "eval.json"
+SAFETY_LAYER_FILE = "safety_layer.pt"
+SAFETY_FIT_FILE = "safety_layer_fit.json"
 CHECKPOINT_NAME = re.compile(r"^epoch_(\d+)\.pt$")
 
 # a benchmark grid

@@ -75,7 +75,13 @@ def train(train_cfg: TrainConfig, algo_cfg: Any, resume: bool = False, trust_che
     rank_seed = train_cfg.seed + 1000 * distributed.rank()
     seed_everything(rank_seed)
 
-    envs = make_vector_env(train_cfg.task, train_cfg.num_envs, train_cfg.vector_mode)
+    # The safety layer is part of the env (cmdp/safety_layer): fitted now (every rank fits the same model from
+    # the run's seed), or read back from the run when resuming.
+    from cmdp.safety_layer import training_wrapper
+
+    wrapper = training_wrapper(train_cfg, run_dir, resume=checkpoint is not None, save=distributed.is_main())
+    seed_everything(rank_seed)
+    envs = make_vector_env(train_cfg.task, train_cfg.num_envs, train_cfg.vector_mode, wrapper=wrapper)
     agent = make_actor_critic(envs.single_observation_space, envs.single_action_space, train_cfg.hidden,
                               train_cfg.activation, train_cfg.log_std_init)
     distributed.broadcast_module(agent)
@@ -123,10 +129,13 @@ def train(train_cfg: TrainConfig, algo_cfg: Any, resume: bool = False, trust_che
                 raise FloatingPointError(f"the update of epoch {epoch} produced non-finite parameters; "
                                          f"the last good checkpoint is epoch {saved}")
             ep = batch.episodes
+            cost_sum = distributed.all_reduce_sum(torch.tensor([collector.last_cost_sum])).item()
             row = {"epoch": epoch, "total_steps": epoch * plan.steps_per_epoch, "ep_return": ep.ret,
                    "ep_cost": ep.cost, "ep_length": ep.length, "ep_discounted_cost": ep.discounted_cost,
-                   "episodes": ep.count, **metrics, "time_rollout": t1 - t0, "time_update": t2 - t1,
-                   "steps_per_s": plan.steps_per_epoch / (t2 - t0), "wall_time": time.perf_counter() - wall}
+                   "episodes": ep.count, "epoch_cost_sum": cost_sum, **metrics,
+                   **(_safety_metrics(envs) if wrapper is not None else {}), "time_rollout": t1 - t0,
+                   "time_update": t2 - t1, "steps_per_s": plan.steps_per_epoch / (t2 - t0),
+                   "wall_time": time.perf_counter() - wall}
             log.write(row)
             bar.update(epoch * plan.steps_per_epoch, f"ret {ep.ret:8.2f} cost {ep.cost:7.2f}")
             if epoch % train_cfg.checkpoint_every == 0 or epoch == plan.epochs:
@@ -143,6 +152,15 @@ def train(train_cfg: TrainConfig, algo_cfg: Any, resume: bool = False, trust_che
     if distributed.is_main():
         print(f"done: {plan.epochs} epochs; progress: {run_dir / PROGRESS_FILE}")
     return run_dir
+
+
+def _safety_metrics(envs: object) -> dict[str, float]:
+    """The safety layer's epoch: mean |a' - a|, fraction of steps it changed the action, mean active
+    constraints, steps with contradicting constraints (summed over envs and ranks)."""
+    stats = distributed.all_reduce_sum(torch.from_numpy(np.sum(envs.call("pop_stats"), axis=0))).numpy()
+    steps = max(stats[0], 1.0)
+    return {"safety_shift": stats[1] / steps, "safety_projected": stats[2] / steps,
+            "safety_active": stats[3] / steps, "safety_infeasible": float(stats[4])}
 
 
 def _shared_checkpoint(run_dir: Path, trust: bool) -> tuple[int, dict[str, Any]] | None:

@@ -17,9 +17,10 @@ from tasks import (  # noqa: E402
     hands,
     multi_agent,  # noqa: E402, F401  (registers its ids on import)
     navigation,
+    statewise_ball,
     tabular,
     velocity,
 )
 
-for _family in (velocity, tabular, navigation, circle_run_reach, hands):
+for _family in (velocity, tabular, navigation, circle_run_reach, hands, statewise_ball):
     _family.register()

@@ -34,6 +34,8 @@ from cmdp.solvers.active_set import violation_tolerance
 from cmdp.solvers.registry import ActionAnswer, get_backend
 
 ACTION_STATUSES = ("feasible", "projected", "infeasible", "inaccurate")
+# The backends that take the action projection (those installed: available_backends("actions")).
+ACTION_BACKENDS = ("analytic", "osqp", "clarabel", "cvxpy")
 _TINY = 1e-300
 # A row is reported active when it holds with equality at x to this relative tolerance.
 _ACTIVE_RTOL = 1e-8
