@@ -150,6 +150,7 @@ class ActionProjection:
         relaxation: [E, m] p* >= 0 of an infeasible env (zeros otherwise).
         violation: [E, m] (G x - h)_+, what is left of each row at x.
         status: per env, one of ACTION_STATUSES.
+        ok: [E] bool, the backend reached its accuracy (also for an infeasible env's least-violation point).
         kkt_residual: [E] the largest relative KKT violation (stationarity, feasibility of the relaxed rows,
             complementarity), computed here from x and the multipliers.
         backend_status: per env, the backend's own status string.
@@ -164,6 +165,7 @@ class ActionProjection:
     relaxation: np.ndarray
     violation: np.ndarray
     status: tuple[str, ...]
+    ok: np.ndarray
     kkt_residual: np.ndarray
     backend_status: tuple[str, ...]
     backend: str
@@ -235,6 +237,7 @@ def solve_action_projection(problem: ActionProjectionProblem, backend: str = "an
         relaxation=relax[:, :m].copy(),
         violation=np.maximum(np.einsum("emk,ek->em", problem.G, x) - problem.h, 0.0),
         status=status,
+        ok=np.asarray(answer.ok, dtype=bool).copy(),
         kkt_residual=kkt_residual(problem.mu, G_all, h_relaxed, x, nu),
         backend_status=answer.status,
         backend=backend,

@@ -127,7 +127,7 @@ def test_contradicting_rows_give_the_least_violation_point_and_say_so(backend):
     mu = np.array([[3.0], [-0.2], [0.0]])
     G = np.array([[1.0], [-1.0]])
     s = solve_action_projection(ActionProjectionProblem(mu, G, [-1.0, -1.0]), backend=backend)
-    assert s.status == ("infeasible",) * 3
+    assert s.status == ("infeasible",) * 3 and s.ok.all()
     assert np.allclose(s.x, 0.0, atol=1e-6)
     assert np.allclose(s.relaxation, 1.0, atol=1e-6)
     assert np.allclose(s.violation, 1.0, atol=1e-6)
