@@ -7,7 +7,8 @@ holds x0; most envs end with one to three active rows), and times
 ``solve_action_projection(problem, backend=...)`` (the median over repeats: at least --min-reps, until
 --budget seconds are spent). Ratios are against the analytic backend (> 1: slower
 than analytic). OSQP, Clarabel and cvxpy solve env by env; cvxpy only up to --cvxpy-max-envs envs (it takes
-~10 ms per env). Every answer is checked against the analytic one (largest |x - x_analytic|).
+~10 ms per env). Every answer is checked against the analytic one: the largest |x - x_analytic| over the envs
+the backend reports solved, and how many it does not (OSQP stops at its iteration limit on a few).
 
     .venv/bin/python benchmarks/bench_projection.py [--envs 1,2,8,64,256,1024] [--rows 1,2,4,6,8]
 """
@@ -37,14 +38,14 @@ def instance(E: int, m: int, k: int, seed: int) -> ActionProjectionProblem:
     return ActionProjectionProblem(2 * rng.normal(size=(E, k)), G, h)
 
 
-def timed(problem: ActionProjectionProblem, backend: str, budget: float, min_reps: int) -> tuple[float, np.ndarray]:
-    times, x = [], None
+def timed(problem: ActionProjectionProblem, backend: str, budget: float, min_reps: int) -> tuple[float, object]:
+    times, answer = [], None
     start = time.perf_counter()
     while len(times) < min_reps or time.perf_counter() - start < budget:
         t0 = time.perf_counter()
-        x = solve_action_projection(problem, backend=backend).x
+        answer = solve_action_projection(problem, backend=backend)
         times.append(time.perf_counter() - t0)
-    return statistics.median(times), x
+    return statistics.median(times), answer
 
 
 def main() -> None:
@@ -59,21 +60,24 @@ def main() -> None:
     envs = [int(v) for v in args.envs.split(",")]
     rows = [int(v) for v in args.rows.split(",")]
     print(f"action projection, k = {args.dim}: median ms per call (ratio to analytic)")
-    header = f"{'E':>5} {'m':>2} " + " ".join(f"{b:>20}" for b in BACKENDS) + f" {'max |x - x_analytic|':>21}"
+    header = (f"{'E':>5} {'m':>2} " + " ".join(f"{b:>20}" for b in BACKENDS)
+              + f" {'max |x - x_analytic|':>21} {'not solved':>10}")
     print(header)
     for E in envs:
         for m in rows:
             problem = instance(E, m, args.dim, seed=1000 * E + m)
-            base, x_ref = timed(problem, "analytic", args.budget, args.min_reps)
-            cells, worst = [f"{1e3 * base:12.3f}        "], 0.0
+            base, ref = timed(problem, "analytic", args.budget, args.min_reps)
+            cells, worst, unsolved = [f"{1e3 * base:12.3f}        "], 0.0, int((~ref.ok).sum())
             for backend in BACKENDS[1:]:
                 if backend == "cvxpy" and E > args.cvxpy_max_envs:
                     cells.append(f"{'-':>20}")
                     continue
-                seconds, x = timed(problem, backend, args.budget, 1 if E >= 256 else args.min_reps)
-                worst = max(worst, float(np.abs(x - x_ref).max()))
+                seconds, answer = timed(problem, backend, args.budget, 1 if E >= 256 else args.min_reps)
+                ok = answer.ok & ref.ok
+                worst = max(worst, float(np.abs(answer.x[ok] - ref.x[ok]).max(initial=0.0)))
+                unsolved += int((~answer.ok).sum())
                 cells.append(f"{1e3 * seconds:12.3f} ({seconds / base:5.1f}x)")
-            print(f"{E:>5} {m:>2} " + " ".join(cells) + f" {worst:21.2e}", flush=True)
+            print(f"{E:>5} {m:>2} " + " ".join(cells) + f" {worst:21.2e} {unsolved:>10}", flush=True)
 
 
 if __name__ == "__main__":
