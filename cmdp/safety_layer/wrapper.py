@@ -75,7 +75,8 @@ class SafetyLayer(gym.Wrapper):
         h = (-self.margin - self._c)[None]
         answer = solve_action_projection(ActionProjectionProblem(mu, G, h, lo=self.low, hi=self.high),
                                          backend=self.backend)
-        return answer.x[0], answer
+        # In the box, also when the rows contradicted each other (the least-violation point relaxes every row).
+        return np.clip(answer.x[0], self.low, self.high), answer
 
     def step(self, action: np.ndarray) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         safe, answer = self.project(action)
