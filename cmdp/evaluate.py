@@ -1,5 +1,6 @@
 """Deterministic evaluation (mean action) of a run's latest checkpoint, on fresh environments (never the
-training ones), and recording a policy as a GIF/MP4."""
+training ones), and recording a policy as a GIF/MP4. A run trained with ``--safety-layer`` is evaluated and
+recorded through the same layer (its saved constraint model), as it was trained."""
 
 from __future__ import annotations
 
@@ -22,9 +23,8 @@ def evaluate(run_dir: str | Path, episodes: int = 10, seed: int = 12345,
     if episodes < 1:
         raise BadInputError(f"bad value for episodes: {episodes}; valid: a positive integer")
     policy = load(run_dir, trust_checkpoint=trust_checkpoint)
-    train = policy.config
-    keys = train.cost_key_list()
-    env = make_env(train.task, **train.env_kwargs())
+    keys = policy.config.cost_key_list()
+    env = policy.make_env()  # with the run's safety layer when it trained with one; its task_kwargs
     results = []
     for k in range(episodes):
         obs, _ = env.reset(seed=seed + k)
@@ -56,9 +56,8 @@ def record(out: str | Path, run_dir: str | Path | None = None, task: str | None 
     task = task or (policy.config.task if policy else None)
     if task is None:
         raise BadInputError("render needs a run directory or --task")
-    kwargs = policy.config.env_kwargs() if policy else {}
-    env = make_env(task, render_mode="rgb_array", **kwargs) if not is_entry_point(task) \
-        else make_env(task, **kwargs)
+    render = {} if is_entry_point(task) else {"render_mode": "rgb_array"}  # a user's callable: as it renders
+    env = policy.make_env(**render) if policy and task == policy.config.task else make_env(task, **render)
     env.action_space.seed(seed)
     obs, _ = env.reset(seed=seed)
     frames = []
