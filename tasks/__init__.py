@@ -19,8 +19,9 @@ from tasks import (  # noqa: E402
     navigation,
     statewise_ball,
     tabular,
+    tabular_costs,
     velocity,
 )
 
-for _family in (velocity, tabular, navigation, circle_run_reach, hands, statewise_ball):
+for _family in (velocity, tabular, tabular_costs, navigation, circle_run_reach, hands, statewise_ball):
     _family.register()
