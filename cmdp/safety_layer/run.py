@@ -16,6 +16,7 @@ import gymnasium as gym
 import torch
 
 from cmdp.checkpoint import load_checkpoint, plain_state
+from cmdp.envs import make_env
 from cmdp.errors import BadInputError
 from cmdp.run_files import SAFETY_FIT_FILE, SAFETY_LAYER_FILE
 from cmdp.safety_layer.model import ConstraintModel
@@ -25,10 +26,11 @@ from cmdp.safety_layer.wrapper import SafetyLayer
 Wrapper = Callable[[gym.Env], gym.Env]
 
 
-def pretrain(task: str, steps: int, epochs: int, hidden: tuple[int, ...], seed: int) -> tuple[ConstraintModel,
-                                                                                                 FitReport]:
-    """Collect ``steps`` random-action transitions on a fresh ``task`` env and fit the constraint models."""
-    env = gym.make(task)
+def pretrain(task: str, steps: int, epochs: int, hidden: tuple[int, ...], seed: int,
+             task_kwargs: dict[str, Any] | None = None) -> tuple[ConstraintModel, FitReport]:
+    """Collect ``steps`` random-action transitions on a fresh ``task`` env (a registered id or
+    ``module.path:callable``, built with ``task_kwargs``) and fit the constraint models."""
+    env = make_env(task, **(task_kwargs or {}))
     try:
         data = collect_transitions(env, steps, seed)
     finally:
@@ -75,7 +77,7 @@ def training_wrapper(config: Any, run_dir: Path, resume: bool, save: bool) -> Wr
     if resume and (Path(run_dir) / SAFETY_LAYER_FILE).exists():
         return wrapper_for(config, load_model(run_dir))
     model, report = pretrain(config.task, config.safety_pretrain_steps, config.safety_fit_epochs,
-                             config.safety_hidden, config.seed)
+                             config.safety_hidden, config.seed, config.env_kwargs())
     print(f"safety layer: fitted on {report.train_samples} random-action transitions; held-out RMSE of c(s') "
           f"{report.rmse_all:.4g} (action-blind c(s') = c(s): {report.rmse_blind_all:.4g})")
     if save:

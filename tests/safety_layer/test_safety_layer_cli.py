@@ -46,3 +46,16 @@ def test_bad_safety_settings_exit_with_code_2(capsys):
     assert err.value.code == 2
     assert main(["train", "--task", "SafetyBall1D-v0", "--safety-layer", "--safety-margin", "-1"]) == 2
     assert "safety_margin" in capsys.readouterr().err
+
+
+def test_safety_layer_pretrains_on_a_user_task_with_its_kwargs(tmp_path):
+    """Catches pre-training that builds the env by gymnasium id alone: a ``module:callable`` task would not
+    resolve, and ``--task-kwargs`` (here 3 dimensions: 6 constraints instead of the default 2) would be lost."""
+    out = tmp_path / "run"
+    flags = ["train", "--algo", "ppo", "--task", "tasks.statewise_ball:make_statewise_ball", "--task-kwargs",
+             '{"dims": 3}', "--total-steps", "400", "--steps-per-epoch", "400", "--safety-layer",
+             "--safety-pretrain-steps", "300", "--safety-fit-epochs", "1", "--safety-hidden", "8", "--out", str(out),
+             "--no-progress-bar", "--no-tensorboard"]
+    assert main(flags) == 0
+    fit = json.loads((out / SAFETY_FIT_FILE).read_text())
+    assert len(fit["rmse"]) == 6  # lower and upper bound per coordinate, from the kwargs' 3 dimensions
