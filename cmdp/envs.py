@@ -19,9 +19,11 @@ def registered_tasks() -> list[str]:
 
 def check_task(task: str) -> None:
     """Refuse an unknown task id, naming the closest known ones and where the full list is."""
-    if task in gym.registry:
+    from cmdp.multi_agent.envs import multi_agent_task_ids
+
+    if task in gym.registry or task in multi_agent_task_ids():
         return
-    known = registered_tasks()
+    known = registered_tasks() + multi_agent_task_ids()
     close = difflib.get_close_matches(task, known, n=5, cutoff=0.5)
     hint = f"did you mean: {', '.join(close)}? " if close else ""
     raise BadInputError(f"unknown task {task!r}; {hint}valid: {', '.join(known)}")

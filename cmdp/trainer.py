@@ -65,7 +65,10 @@ def seed_everything(seed: int) -> None:
 def train(train_cfg: TrainConfig, algo_cfg: Any, resume: bool = False, trust_checkpoint: bool = False) -> Path:
     """Run (or resume) one training run; returns its run directory. ``trust_checkpoint`` lets a resume load a
     checkpoint that holds arbitrary pickled objects (an older cmdp's; see :mod:`cmdp.checkpoint`)."""
-    check_configs(train_cfg, algo_cfg)
+    if check_configs(train_cfg, algo_cfg).multi_agent:
+        from cmdp.multi_agent.trainer import train as train_multi_agent
+
+        return train_multi_agent(train_cfg, algo_cfg, resume, trust_checkpoint)
     plan = plan_epochs(train_cfg)
     run_dir = train_cfg.run_dir()
     checkpoint = _shared_checkpoint(run_dir, trust_checkpoint) if resume else None

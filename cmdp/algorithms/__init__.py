@@ -27,7 +27,15 @@ ALGORITHMS: dict[str, str] = {
     "p3o": "cmdp.algorithms.p3o:P3O",
     "cup": "cmdp.algorithms.cup:CUP",
     "cppo_pid": "cmdp.algorithms.cppo_pid:CPPOPID",
+    # multi-agent (PettingZoo tasks; docs/multi_agent.md)
+    "ippo": "cmdp.algorithms.ippo:IPPO",
+    "mappo": "cmdp.algorithms.mappo:MAPPO",
+    "happo": "cmdp.algorithms.happo:HAPPO",
+    "hatrpo": "cmdp.algorithms.hatrpo:HATRPO",
+    "mappo_lag": "cmdp.algorithms.mappo_lag:MAPPOLag",
+    "macpo": "cmdp.algorithms.macpo:MACPO",
 }
+MULTI_AGENT_ALGORITHMS = ("ippo", "mappo", "happo", "hatrpo", "mappo_lag", "macpo")
 
 
 def algorithm_class(name: str) -> type[Algorithm]:
@@ -49,6 +57,7 @@ def check_configs(train: TrainConfig, algo_config: Any) -> type[Algorithm]:
     bad value and the valid ones). Returns the algorithm's class."""
     cls = algorithm_class(train.algo)
     train.validate()
+    check_task_kind(train.algo, train.task)
     if hasattr(algo_config, "validate"):
         algo_config.validate()
     if not cls.uses_solver:
@@ -59,6 +68,20 @@ def check_configs(train: TrainConfig, algo_config: Any) -> type[Algorithm]:
     return cls
 
 
+def check_task_kind(algo: str, task: str) -> None:
+    """Refuse a single-agent algorithm on a multi-agent task and the reverse, naming what fits."""
+    from cmdp.multi_agent.envs import is_multi_agent_task, multi_agent_task_ids
+
+    multi_task, multi_algo = is_multi_agent_task(task), algo in MULTI_AGENT_ALGORITHMS
+    if multi_task and not multi_algo:
+        raise BadInputError(f"{algo} is a single-agent algorithm and {task!r} a multi-agent task; valid for this "
+                            f"task: --algo {', '.join(MULTI_AGENT_ALGORITHMS)}")
+    if multi_algo and not multi_task:
+        raise BadInputError(f"{algo} is a multi-agent algorithm and {task!r} a single-agent task; valid: a "
+                            f"multi-agent task ({', '.join(multi_agent_task_ids())}) or a single-agent algorithm "
+                            f"({', '.join(n for n in ALGORITHMS if n not in MULTI_AGENT_ALGORITHMS)})")
+
+
 def solver_settings_error(algo: str, names: list[str]) -> BadInputError:
     """The error for solver settings given to an algorithm that solves no subproblem."""
     flags = ", ".join("--" + n.replace("_", "-") for n in names)
@@ -66,5 +89,6 @@ def solver_settings_error(algo: str, names: list[str]) -> BadInputError:
                          f"{flags}, or an algorithm that takes a solver: {', '.join(solver_algorithms())}")
 
 
-__all__ = ["ALGORITHMS", "Algorithm", "algorithm_class", "check_configs", "solver_algorithms",
+__all__ = ["ALGORITHMS", "MULTI_AGENT_ALGORITHMS", "Algorithm", "algorithm_class", "check_configs",
+           "check_task_kind", "solver_algorithms",
            "solver_settings_error"]

@@ -28,6 +28,7 @@ class Algorithm:
 
     Config: ClassVar[type]
     uses_solver: ClassVar[bool] = False
+    multi_agent: ClassVar[bool] = False  # trains on PettingZoo tasks (cmdp/multi_agent/)
 
     def __init__(self, agent: ActorCritic, config: Any, train: TrainConfig) -> None:
         self.agent, self.config, self.train = agent, config, train

@@ -44,16 +44,22 @@ class CPO(SecondOrderAlgorithm):
         super().__init__(agent, config, train)
 
     def propose(self, data: SurrogateData, directions: NaturalDirections) -> ProposedStep:
-        delta, c = self.config.target_kl, data.c
-        try:
-            problem = cpo_problem(data, delta, directions)
-        except ValueError as err:  # non-finite data or a CG answer that is not H^-1 of anything
-            return ProposedStep(None, None, "failed", outcome=SolveOutcome(None, "", float("nan"),
-                                                                          f"bad subproblem: {err}", 0.0))
-        outcome = solve_subproblem(problem, self.train)
-        if outcome.solution is None:
-            return ProposedStep(None, None, "failed", outcome=outcome)
-        solution = outcome.solution
-        acceptance = Acceptance(kl_max=delta, cost_rise_max=max(-c, 0.0), reward_gain=c <= 0)
-        return ProposedStep(solution.x, acceptance, solution.case, multiplier=float(solution.nu),
-                            outcome=outcome)
+        return cpo_proposal(data, directions, self.config.target_kl, self.train)
+
+
+def cpo_proposal(data: SurrogateData, directions: NaturalDirections, delta: float,
+                 train: TrainConfig) -> ProposedStep:
+    """The CPO step of ``data`` by ``train.solver`` (fallback and verification as configured) with its line
+    search rule; shared with MACPO's per-agent steps."""
+    c = data.c
+    try:
+        problem = cpo_problem(data, delta, directions)
+    except ValueError as err:  # non-finite data or a CG answer that is not H^-1 of anything
+        return ProposedStep(None, None, "failed", outcome=SolveOutcome(None, "", float("nan"),
+                                                                      f"bad subproblem: {err}", 0.0))
+    outcome = solve_subproblem(problem, train)
+    if outcome.solution is None:
+        return ProposedStep(None, None, "failed", outcome=outcome)
+    solution = outcome.solution
+    acceptance = Acceptance(kl_max=delta, cost_rise_max=max(-c, 0.0), reward_gain=c <= 0)
+    return ProposedStep(solution.x, acceptance, solution.case, multiplier=float(solution.nu), outcome=outcome)
