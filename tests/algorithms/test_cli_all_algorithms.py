@@ -13,7 +13,7 @@ import math
 
 import pytest
 
-from cmdp.algorithms import ALGORITHMS, algorithm_class
+from cmdp.algorithms import ALGORITHMS, MULTI_AGENT_ALGORITHMS, algorithm_class
 from cmdp.cli import main
 
 STEPS_PER_EPOCH = 2000
@@ -27,7 +27,8 @@ def module_written(name: str) -> bool:
 
 def params() -> list:
     missing = pytest.mark.xfail(reason="module not written yet", strict=True)
-    return [pytest.param(name, marks=() if module_written(name) else missing, id=name) for name in ALGORITHMS]
+    return [pytest.param(name, marks=() if module_written(name) else missing, id=name) for name in ALGORITHMS
+            if name not in MULTI_AGENT_ALGORITHMS]  # those: tests/multi_agent/test_cli.py
 
 
 @pytest.mark.parametrize("algo", params())

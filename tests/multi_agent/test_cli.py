@@ -1,0 +1,143 @@
+"""The multi-agent algorithms from ``cmdp train``: two tiny epochs of each on a Safe MaMuJoCo task, the
+progress.csv columns, refusing a mismatched algorithm/task pair and an env without "cost", and resuming a
+killed run without a lost or duplicated epoch."""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+import tasks.multi_agent as ma
+from cmdp.algorithms import MULTI_AGENT_ALGORITHMS
+from cmdp.cli import main
+
+TASK = "Safety2x3HalfCheetahVelocity-v0"
+TINY = ["--num-envs", "2", "--total-steps", "400", "--steps-per-epoch", "200", "--hidden", "16",
+        "--no-tensorboard", "--no-progress-bar"]
+FAST = {"update_iters": "2", "critic_iters": "1", "cg_iters": "3", "line_search_steps": "3"}
+
+
+def rows(path) -> list[dict[str, str]]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def fast_flags(algo: str) -> list[str]:
+    from dataclasses import fields
+
+    from cmdp.algorithms import algorithm_class
+
+    names = {f.name for f in fields(algorithm_class(algo).Config)}
+    return [x for k, v in FAST.items() if k in names for x in ("--" + k.replace("_", "-"), v)]
+
+
+@pytest.mark.parametrize("algo", MULTI_AGENT_ALGORITHMS)
+def test_two_epochs_on_safe_mamujoco_from_the_cli(algo, tmp_path):
+    """Each algorithm trains 2 epochs on Safety2x3HalfCheetahVelocity-v0 and logs the contract columns (team
+    episode return and cost) plus per-agent ones. Catches an algorithm that cannot run end to end on a real
+    MuJoCo team task, or loses the per-agent columns."""
+    out = tmp_path / algo
+    extra = ["--verify-solver", "cvxpy"] if algo == "macpo" else []
+    assert main(["train", "--algo", algo, "--task", TASK, "--out", str(out), *TINY, *fast_flags(algo), *extra]) == 0
+    got = rows(out / "progress.csv")
+    assert [int(r["epoch"]) for r in got] == [1, 2]
+    for r in got:
+        for column in ("ep_return", "ep_cost", "ep_length", "kl", "kl_agent_0", "kl_agent_1", "ep_cost_agent_1"):
+            assert math.isfinite(float(r[column])), (column, r[column])
+    if algo == "mappo_lag":
+        assert "multiplier_agent_0" in got[0] and "multiplier_agent_1" in got[0]
+    if algo == "macpo":
+        for column in ("case_agent_0", "case_agent_1", "solver_disagreement_agent_0", "multiplier_agent_1"):
+            assert column in got[0]
+        assert float(got[-1]["solver_disagreement"]) < 1e-3
+
+
+def test_mismatched_algorithm_and_task_exit_2_naming_what_fits(capsys, tmp_path):
+    """A single-agent algorithm on a multi-agent task and the reverse are bad input (exit 2), and the message
+    names the algorithms / tasks that fit. Catches a run that starts and crashes inside the sampler."""
+    assert main(["train", "--algo", "ppo_lag", "--task", TASK, "--out", str(tmp_path / "a"), *TINY]) == 2
+    err = capsys.readouterr().err
+    assert "multi-agent task" in err and "mappo_lag" in err and "macpo" in err
+    assert main(["train", "--algo", "mappo_lag", "--task", "SafetyHopperVelocity-v1", "--out",
+                 str(tmp_path / "b"), *TINY]) == 2
+    err = capsys.readouterr().err
+    assert "single-agent task" in err and TASK in err and "ppo_lag" in err
+    assert main(["train", "--algo", "macpo", "--task", "SafeTwoAgentTabular-v0", "--solver", "osqp",
+                 "--out", str(tmp_path / "c"), *TINY]) == 2  # a PCPO-only backend for a CPO subproblem
+    assert "valid for CPO" in capsys.readouterr().err
+
+
+class NoCostEnv(ParallelEnv):
+    """Two agents, a valid team env except that its infos never carry "cost"."""
+
+    metadata = {"name": "no_cost_v0"}
+    possible_agents = ["agent_0", "agent_1"]
+
+    def __init__(self) -> None:
+        self.agents = []
+        self._obs = spaces.Box(-1, 1, (2,), np.float32)
+        self._act = spaces.Discrete(2)
+        self.state_space = spaces.Box(-1, 1, (4,), np.float32)
+
+    def observation_space(self, agent):
+        return self._obs
+
+    def action_space(self, agent):
+        return self._act
+
+    def reset(self, seed=None, options=None):
+        self.agents = list(self.possible_agents)
+        return {a: np.zeros(2, np.float32) for a in self.agents}, {a: {} for a in self.agents}
+
+    def step(self, actions):
+        obs = {a: np.zeros(2, np.float32) for a in self.agents}
+        return obs, dict.fromkeys(self.agents, 1.0), dict.fromkeys(self.agents, False), \
+            dict.fromkeys(self.agents, False), {a: {} for a in self.agents}
+
+    def state(self):
+        return np.zeros(4, np.float32)
+
+
+def test_env_without_cost_is_refused(capsys, tmp_path):
+    """A ParallelEnv whose infos lack "cost" stops the run with exit 2 and a message naming the missing key
+    (never trained on as cost 0). Catches a sampler that defaults the cost."""
+    if "TestNoCost-v0" not in ma.task_ids():
+        ma.register("TestNoCost-v0", NoCostEnv)
+    assert main(["train", "--algo", "mappo", "--task", "TestNoCost-v0", "--out", str(tmp_path / "r"), *TINY]) == 2
+    err = capsys.readouterr().err
+    assert "'cost'" in err and "agent_0" in err
+
+
+def test_killed_run_resumes_without_lost_or_duplicated_epochs(tmp_path):
+    """A MAPPO-L run on the tabular team task killed mid-way resumes from its last checkpoint; progress.csv then
+    has every epoch once. Catches a resume that restarts, skips or repeats epochs, or a multi-agent state
+    (per-agent optimisers, normalisers, the order's random stream) that does not round-trip a checkpoint."""
+    out = tmp_path / "run"
+    args = ["train", "--algo", "mappo_lag", "--task", "SafeTwoAgentTabular-v0", "--total-steps", "8000",
+            "--steps-per-epoch", "400", "--update-iters", "2", "--critic-iters", "1", "--checkpoint-every", "2",
+            "--out", str(out), "--no-tensorboard", "--no-progress-bar"]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    proc = subprocess.Popen([sys.executable, "-m", "cmdp", *args], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True, env=env)
+    progress = out / "progress.csv"
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        if progress.exists() and len(rows(progress)) >= 5:
+            break
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    before = [int(r["epoch"]) for r in rows(progress)]
+    assert 5 <= len(before) < 20, "the run should have been killed mid-way"
+    assert main([*args, "--resume"]) == 0
+    assert [int(r["epoch"]) for r in rows(progress)] == list(range(1, 21))
