@@ -1,7 +1,8 @@
 """The cost of the multi-agent layer: training steps per second on Safety2x3HalfCheetahVelocity-v0 (2 agents,
 cmdp/multi_agent/) against the single-agent SafetyHalfCheetahVelocity-v1 (cmdp/rollout.py) at the same
 settings: the same robot and MuJoCo step, the same number of envs, steps per epoch, network sizes and update
-passes. Each side runs whole epochs (rollout + update) in this process, alternating, and keeps its best
+passes (first order: ``--update-iters`` passes over one whole-batch minibatch, no KL stop, on both sides).
+Each side runs whole epochs (rollout + update) in this process, alternating, and keeps its best
 epoch of ``--repeats`` (the machine is shared); the rollout and the update are timed separately.
 
     .venv/bin/python benchmarks/bench_multi_agent.py                       # mappo_lag against ppo_lag
@@ -39,8 +40,11 @@ def _configs(algo: str, task: str, args: argparse.Namespace):
     train = build(TrainConfig, {"algo": algo, "task": task, "num_envs": args.num_envs, "hidden": args.hidden,
                                 "steps_per_epoch": args.steps, "total_steps": args.steps * 100})
     cls = algorithm_class(algo)
-    passes = {"update_iters": args.update_iters} if "update_iters" in cls.Config.__dataclass_fields__ else {}
-    return train, cls, build(cls.Config, passes)
+    fields = cls.Config.__dataclass_fields__
+    # the same first-order update on both sides: update_iters passes over one minibatch, no KL stop
+    same = {"update_iters": args.update_iters, "minibatch_size": args.steps, "num_minibatches": 1,
+            "target_kl": 0.0 if "num_minibatches" in fields else 1e9}
+    return train, cls, build(cls.Config, {k: v for k, v in same.items() if k in fields and "update_iters" in fields})
 
 
 def multi_agent_side(args: argparse.Namespace):

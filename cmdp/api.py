@@ -82,6 +82,9 @@ def load(run_dir: str | Path, epoch: int | None = None, trust_checkpoint: bool =
     which can run code: only for runs whose origin you trust."""
     run_dir = Path(run_dir)
     train, algo_config = read_configs(run_dir)
+    if algorithm_class(train.algo).multi_agent:
+        raise BadInputError(f"{str(run_dir)!r} is a multi-agent run ({train.algo} on {train.task}); valid: "
+                            "cmdp.multi_agent.evaluate.load_team(run_dir) for its team policy, or `cmdp eval`")
     found = dict(list_checkpoints(run_dir)) if epoch is not None else None
     if found is not None and epoch not in found:
         raise choice_error(f"checkpoint epoch of {str(run_dir)!r}", str(epoch), [str(e) for e in found])

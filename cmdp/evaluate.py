@@ -20,6 +20,13 @@ def evaluate(run_dir: str | Path, episodes: int = 10, seed: int = 12345,
     latest checkpoint (``trust_checkpoint``: see :func:`cmdp.api.load`)."""
     if episodes < 1:
         raise BadInputError(f"bad value for episodes: {episodes}; valid: a positive integer")
+    from cmdp.algorithms import MULTI_AGENT_ALGORITHMS
+    from cmdp.api import read_configs
+
+    if read_configs(run_dir)[0].algo in MULTI_AGENT_ALGORITHMS:
+        from cmdp.multi_agent.evaluate import evaluate_team
+
+        return evaluate_team(run_dir, episodes, seed, trust_checkpoint)
     policy = load(run_dir, trust_checkpoint=trust_checkpoint)
     env = gym.make(policy.config.task)
     results = []

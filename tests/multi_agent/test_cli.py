@@ -5,6 +5,7 @@ killed run without a lost or duplicated epoch."""
 from __future__ import annotations
 
 import csv
+import json
 import math
 import os
 import signal
@@ -17,9 +18,11 @@ import pytest
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
+import cmdp
 import tasks.multi_agent as ma
 from cmdp.algorithms import MULTI_AGENT_ALGORITHMS
 from cmdp.cli import main
+from cmdp.errors import BadInputError
 
 TASK = "Safety2x3HalfCheetahVelocity-v0"
 TINY = ["--num-envs", "2", "--total-steps", "400", "--steps-per-epoch", "200", "--hidden", "16",
@@ -141,3 +144,19 @@ def test_killed_run_resumes_without_lost_or_duplicated_epochs(tmp_path):
     assert 5 <= len(before) < 20, "the run should have been killed mid-way"
     assert main([*args, "--resume"]) == 0
     assert [int(r["epoch"]) for r in rows(progress)] == list(range(1, 21))
+
+
+def test_eval_of_a_multi_agent_run(capsys, tmp_path):
+    """``cmdp eval`` of a multi-agent run plays the team's deterministic policy on fresh envs and reports
+    finite team return and cost; ``cmdp.load`` and ``cmdp render`` refuse it by name (exit 2), not with a
+    traceback. Catches an eval that rebuilds the wrong networks (critic input, normalisers) from a checkpoint."""
+    out = tmp_path / "team"
+    assert main(["train", "--algo", "happo", "--task", "SafeTwoAgentTabular-v0", "--out", str(out), *TINY]) == 0
+    assert main(["eval", str(out), "--episodes", "3"]) == 0
+    result = json.loads((out / "eval.json").read_text())
+    assert result["episodes"] == 3 and math.isfinite(result["return_mean"]) and math.isfinite(result["cost_mean"])
+    with pytest.raises(BadInputError, match="multi-agent run"):
+        cmdp.load(out)
+    capsys.readouterr()
+    assert main(["render", str(out), "--out", str(tmp_path / "x.gif")]) == 2
+    assert "multi-agent run" in capsys.readouterr().err
