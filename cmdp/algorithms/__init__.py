@@ -69,14 +69,17 @@ def check_configs(train: TrainConfig, algo_config: Any) -> type[Algorithm]:
 
 
 def check_task_kind(algo: str, task: str) -> None:
-    """Refuse a single-agent algorithm on a multi-agent task and the reverse, naming what fits."""
+    """Refuse a single-agent algorithm on a multi-agent task and the reverse, naming what fits. An id with both
+    forms (the Shadow-hand tasks: a gymnasium env and a two-agent ParallelEnv) takes either kind."""
+    import gymnasium as gym
+
     from cmdp.multi_agent.envs import is_multi_agent_task, multi_agent_task_ids
 
-    multi_task, multi_algo = is_multi_agent_task(task), algo in MULTI_AGENT_ALGORITHMS
-    if multi_task and not multi_algo:
+    multi_algo = algo in MULTI_AGENT_ALGORITHMS
+    if not multi_algo and task not in gym.registry and is_multi_agent_task(task):
         raise BadInputError(f"{algo} is a single-agent algorithm and {task!r} a multi-agent task; valid for this "
                             f"task: --algo {', '.join(MULTI_AGENT_ALGORITHMS)}")
-    if multi_algo and not multi_task:
+    if multi_algo and not is_multi_agent_task(task):
         raise BadInputError(f"{algo} is a multi-agent algorithm and {task!r} a single-agent task; valid: a "
                             f"multi-agent task ({', '.join(multi_agent_task_ids())}) or a single-agent algorithm "
                             f"({', '.join(n for n in ALGORITHMS if n not in MULTI_AGENT_ALGORITHMS)})")
