@@ -59,6 +59,10 @@ def test_two_epochs_on_safe_mamujoco_from_the_cli(algo, tmp_path):
             assert math.isfinite(float(r[column])), (column, r[column])
     if algo == "mappo_lag":
         assert "multiplier_agent_0" in got[0] and "multiplier_agent_1" in got[0]
+    if algo in ("happo", "hatrpo", "mappo_lag", "macpo"):  # the first agent of the order trains with M = 1
+        for r in got:
+            m = [float(r[f"m_mean_agent_{i}"]) for i in (0, 1)]
+            assert m.count(1.0) == 1, m
     if algo == "macpo":
         for column in ("case_agent_0", "case_agent_1", "solver_disagreement_agent_0", "multiplier_agent_1"):
             assert column in got[0]
@@ -160,3 +164,17 @@ def test_eval_of_a_multi_agent_run(capsys, tmp_path):
     capsys.readouterr()
     assert main(["render", str(out), "--out", str(tmp_path / "x.gif")]) == 2
     assert "multi-agent run" in capsys.readouterr().err
+
+
+def test_benchmark_grid_and_report_of_multi_agent_runs(tmp_path):
+    """``cmdp benchmark`` runs a small multi-agent grid (MAPPO-L and MACPO on the tabular team task) and
+    ``cmdp report`` draws it. Catches a grid runner or report that assumes single-agent runs."""
+    grid = tmp_path / "grid"
+    assert main(["benchmark", "--algos", "mappo_lag,macpo", "--tasks", "SafeTwoAgentTabular-v0", "--seeds", "0",
+                 "--total-steps", "800", "--set", "steps_per_epoch=400", "--set", "critic_iters=1",
+                 "--workers", "1", "--out", str(grid)]) == 0
+    summary = rows(grid / "summary.csv")
+    assert sorted(r["algo"] for r in summary) == ["macpo", "mappo_lag"]
+    assert all(r["status"] == "done" for r in summary), summary
+    assert main(["report", str(grid)]) == 0
+    assert (grid / "report" / "report.md").exists()
