@@ -30,6 +30,7 @@ from cmdp.errors import BadInputError
 from cmdp.multi_agent.envs import agent_costs
 from cmdp.multi_agent.policy import MultiAgentPolicy
 from cmdp.policies import RunningNormalizer
+from cmdp.policies.stacked import StackedMLP
 
 # (team return, team cost, length, team discounted cost, agent 0's cost, agent 1's cost, ...)
 Episode = tuple[float, ...]
@@ -78,6 +79,12 @@ class MultiAgentCollector:
         self._ep_disc = np.zeros((self.num_envs, n))
         self._ep_len = np.zeros(self.num_envs, dtype=np.int64)
         self.recent: deque[Episode] = deque(maxlen=window)
+        # Centralised critics all read the state: one batched forward of every agent's two critics per step
+        # (StackedMLP; refreshed each epoch), instead of 2 n small ones.
+        self.critic_stack = None
+        if policy.critic_input == "state":
+            nets = [net for a in self.agents for net in (policy[a].reward_critic.net, policy[a].cost_critic.net)]
+            self.critic_stack = StackedMLP(nets)
 
     def _stacked(self, obs: list[dict[str, np.ndarray]], agent: str) -> np.ndarray:
         return np.stack([np.asarray(o[agent], dtype=np.float64) for o in obs])
@@ -88,6 +95,9 @@ class MultiAgentCollector:
     @torch.inference_mode()
     def _values(self, obs_n: dict[str, np.ndarray], state_n: np.ndarray) -> np.ndarray:
         """Reward and cost values ``[2, n, B]`` of every agent's critics."""
+        if self.critic_stack is not None:
+            out = self.critic_stack.forward(torch.from_numpy(state_n))[:, :, 0].numpy()  # [2 n, B]: r0, c0, r1, ..
+            return out.reshape(len(self.agents), 2, -1).transpose(1, 0, 2)
         out = []
         for agent in self.agents:
             x = torch.from_numpy(self._critic_input(agent, obs_n, state_n))
@@ -98,6 +108,8 @@ class MultiAgentCollector:
     def collect(self, steps_per_env: int) -> MultiAgentBatch:
         """Run ``steps_per_env`` steps in every env (``steps_per_env * num_envs`` samples per agent)."""
         T, E, agents, n = steps_per_env, self.num_envs, self.agents, len(self.agents)
+        if self.critic_stack is not None:
+            self.critic_stack.pack()
         obs_buf = {a: [] for a in agents}
         state_buf, act_buf = [], {a: [] for a in agents}
         logp = np.zeros((T, E, n))

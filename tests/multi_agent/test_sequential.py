@@ -121,3 +121,27 @@ def test_two_agent_surrogate_gradient_equals_finite_differences():
     sd = build_surrogates(actor, weighted_batch(data, M), constraint, 0.1)
     np.testing.assert_allclose(sd.g, fd(lambda: surr(data.adv)), atol=1e-7, rtol=1e-5)
     np.testing.assert_allclose(sd.b, fd(lambda: surr(data.adv_c)), atol=1e-7, rtol=1e-5)
+
+
+def test_stacked_critic_values_equal_the_critics():
+    """The sampler's one batched forward of every agent's centralised critics gives each agent's reward and
+    cost values as its own critic modules do. Catches a stacking order mix-up (agent or reward/cost swapped)."""
+    policy, batch, _ = real_batch(steps=10, num_envs=2)
+    from cmdp.multi_agent.envs import make_parallel_envs
+    from cmdp.multi_agent.sampler import MultiAgentCollector
+    from cmdp.multi_agent.trainer import make_normalizers
+
+    with torch.no_grad():  # distinct critics, so a swap shows
+        for p in policy.parameters():
+            p.add_(0.3 * torch.randn_like(p))
+    envs = make_parallel_envs("SafeTwoAgentTabular-v0", 1)
+    collector = MultiAgentCollector(envs, policy, make_normalizers(envs[0], policy.agents, False), 1.0, 0.9, 0.9, 0)
+    collector.critic_stack.pack()
+    state = batch.critic_obs[policy.agents[0]][:7].numpy()
+    got = collector._values({}, state)
+    for i, a in enumerate(policy.agents):
+        with torch.no_grad():
+            np.testing.assert_allclose(got[0, i], policy[a].reward_critic(torch.from_numpy(state)).numpy(), rtol=1e-5,
+                                       atol=1e-6)
+            np.testing.assert_allclose(got[1, i], policy[a].cost_critic(torch.from_numpy(state)).numpy(), rtol=1e-5,
+                                       atol=1e-6)
