@@ -40,6 +40,9 @@ def train(train_cfg: TrainConfig, algo_cfg: Any, resume: bool = False, trust_che
     if distributed.world_size() > 1:
         raise BadInputError(f"{train_cfg.algo} runs in one process; valid: --nproc 1 (multi-agent runs do not "
                             "take torch.distributed yet)")
+    if getattr(train_cfg, "safety_layer", False):
+        raise BadInputError(f"--safety-layer does not apply to multi-agent runs ({train_cfg.algo}); valid: drop "
+                            "--safety-layer, or a single-agent algorithm on a single-agent task")
     plan = plan_epochs(train_cfg)
     run_dir = train_cfg.run_dir()
     checkpoint = _shared_checkpoint(run_dir, trust_checkpoint) if resume else None
