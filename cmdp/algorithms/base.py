@@ -36,6 +36,7 @@ class Algorithm:
     uses_solver: ClassVar[bool] = False
     # How many constraints (``--cost-keys``) the update handles: 1, or None for any number m.
     max_constraints: ClassVar[int | None] = 1
+    multi_agent: ClassVar[bool] = False  # trains on PettingZoo tasks (cmdp/multi_agent/)
 
     def __init__(self, agent: ActorCritic, config: Any, train: TrainConfig) -> None:
         self.agent, self.config, self.train = agent, config, train
