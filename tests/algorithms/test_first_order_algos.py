@@ -144,22 +144,24 @@ def test_cup_projection_coefficient_and_gamma_one_refused():
 
 
 def test_capped_multiplier_follows_the_clipped_recurrence_and_resumes():
-    nu, lr, cap = CappedMultiplier(0.0, 0.1, 2.0), 0.1, 2.0
-    expected = 0.0
-    # 50, 50 would wind an uncapped state up to 5; capped, the satisfied epoch (24) lowers nu to 1.9 at once
-    for cost in [50.0, 50.0, 24.0, 10.0, 26.0, 0.0, 0.0, 0.0, 30.0]:
-        expected = min(cap, max(0.0, expected + lr * (cost - 25.0)))
-        assert nu.update(cost, 25.0) == pytest.approx(expected)
+    """nu <- clip(nu + 0.1 (J_c - 25), 0, 2), worked by hand: 50 -> 2 (2.5 capped), 50 -> 2 (the state is
+    capped, not only the value read: an uncapped state would be 5), 24 -> 1.9, 10 -> 0.4, 26 -> 0.5,
+    0 -> 0 (-2 projected), 0 -> 0, 30 -> 0.5. A cap on the value only, or no projection at 0, fails."""
+    nu = CappedMultiplier(0.0, 0.1, 2.0)
+    got = [nu.update(cost, 25.0) for cost in [50.0, 50.0, 24.0, 10.0, 26.0, 0.0, 0.0, 30.0]]
+    np.testing.assert_allclose(got, [2.0, 2.0, 1.9, 0.4, 0.5, 0.0, 0.0, 0.5], rtol=1e-12, atol=1e-15)
     resumed = CappedMultiplier(0.0, 0.1, 2.0)
     resumed.load_state_dict(nu.state_dict())
-    assert resumed.update(27.0, 25.0) == nu.update(27.0, 25.0)
+    assert resumed.update(27.0, 25.0) == nu.update(27.0, 25.0) == pytest.approx(0.7)
 
 
 def test_pid_advantage_mixes():
+    """Hand-worked with A = (1, -2), A_c = (0.5, 3), lam 0.5: sum_norm (A - lam A_c) / (1 + lam) = (0.5,
+    -7/3); diff_norm (1 - lam) A - lam A_c = (0.25, -2.5); neither A - lam A_c = (0.75, -3.5)."""
     adv, adv_c = torch.tensor([1.0, -2.0]), torch.tensor([0.5, 3.0])
-    torch.testing.assert_close(pid_advantage(adv, adv_c, 0.5, True, False), (adv - 0.5 * adv_c) / 1.5)
-    torch.testing.assert_close(pid_advantage(adv, adv_c, 0.5, False, True), 0.5 * adv - 0.5 * adv_c)
-    torch.testing.assert_close(pid_advantage(adv, adv_c, 0.5, False, False), adv - 0.5 * adv_c)
+    torch.testing.assert_close(pid_advantage(adv, adv_c, 0.5, True, False), torch.tensor([0.5, -7.0 / 3.0]))
+    torch.testing.assert_close(pid_advantage(adv, adv_c, 0.5, False, True), torch.tensor([0.25, -2.5]))
+    torch.testing.assert_close(pid_advantage(adv, adv_c, 0.5, False, False), torch.tensor([0.75, -3.5]))
 
 
 # --- configs: flags, files, bad values

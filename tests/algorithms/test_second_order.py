@@ -261,9 +261,9 @@ def test_every_algorithm_logs_the_same_bookkeeping_keys_each_epoch():
         assert all(isinstance(v, (float, str)) for v in first.values()), name
         if name == "trpo_lag":
             assert first["multiplier"] > 0
-        if name in ("cpo", "pcpo"):
-            assert first["kl_pred"] == pytest.approx(algo.config.target_kl, rel=0.05) or first["case"] in (
-                "cost-active", "no-projection", "projected")
+        if name == "cpo":  # the step fills the trust region in these cases (PCPO's kl_pred: its own test)
+            assert first["case"] in ("cost-inactive", "both-active", "infeasible"), first["case"]
+            assert first["kl_pred"] == pytest.approx(algo.config.target_kl, rel=1e-3)
 
 
 def test_bad_settings_are_refused_with_the_valid_values():

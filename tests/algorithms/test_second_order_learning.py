@@ -73,7 +73,11 @@ SLOW = [
          reward_tol=0.6, cost_tol=0.08),
     Case("pcpo", "SafeGridworld-v0", epochs=80, steps_per_env=500, settings={"target_kl": 0.02},
          reward_tol=0.6, cost_tol=0.08),
-    Case("trpo_lag", "SafeGridworld-v0", epochs=100, steps_per_env=500, average=30, reward_tol=0.6,
+    # TRPO-L: the multiplier winds up to ~2 in the first 10 epochs (cost 11x the limit) and unwinds at most
+    # lr * d = 0.04 per epoch, so the first multiplier cycle lasts ~90 epochs with the policy over-safe (cost
+    # 0.04); after it, cycles of ~40 epochs circle the saddle point. 100 epochs averaged over the last 30 saw
+    # only the first cycle's over-safe half (11.56 / 0.143); epochs 100-200 average 12.09 / 0.208 (seed 0).
+    Case("trpo_lag", "SafeGridworld-v0", epochs=200, steps_per_env=500, average=100, reward_tol=0.6,
          cost_tol=0.08, settings={"target_kl": 0.005, "multiplier_rule": "projected", "lagrangian_lr": 0.2}),
 ]
 

@@ -162,7 +162,8 @@ def test_polishing_certifies_or_reports() -> None:
     exact = solve(p, backend="analytic")
     for iters in (1, 3, 6, 10):
         sol = solve(p, backend="clarabel", max_iter=iters)
-        assert sol.ok == sol.status.endswith("; polished") or sol.status.endswith("Solved")
+        certified = sol.status.endswith("; polished") or sol.status.split(": ")[-1] == "Solved"
+        assert sol.ok == certified, sol.status
         if sol.ok:
             np.testing.assert_allclose(sol.x, exact.x, rtol=1e-8)
 

@@ -53,7 +53,8 @@ def test_adam_matches_torch_adam_with_the_clamp(seed: int, init: float, lr: floa
 
 
 def _pid_reference(errors_costs, kp, ki, kd, d_delay, a_p, a_d, init):
-    """PID of Stooke et al. written out with plain lists (independent of the deque in the class)."""
+    """PID of Stooke et al. written out with plain lists (independent of the deque in the class; the numbers
+    it gives are pinned by hand in test_pid_all_three_terms_by_hand)."""
     integral, p_ema, cost_ema, history, out = init, 0.0, 0.0, [0.0], []
     for cost, limit in errors_costs:
         e = cost - limit
@@ -90,6 +91,18 @@ def test_pid_proportional_term_by_hand() -> None:
     assert pid.update(LIMIT + 4, LIMIT) == pytest.approx(2.0 * 0.5 * 4)  # EMA 0.5 * 0 + 0.5 * 4
     assert pid.update(LIMIT + 4, LIMIT) == pytest.approx(2.0 * 3.0)  # 0.5 * 2 + 0.5 * 4
     assert pid.update(LIMIT - 100, LIMIT) == 0.0  # never negative
+
+
+def test_pid_all_three_terms_by_hand() -> None:
+    """Four updates worked out by hand (kp 1, ki 0.1, kd 1, delay 2, both EMAs 0.5, limit 10, costs 14, 18,
+    6, 10), independent of the class's deque and of _pid_reference:
+    1: e 4, I 0.4, P 2, D_c 7 vs 0 -> 2 + 0.4 + 7 = 9.4;     2: e 8, I 1.2, P 5, D_c 12.5 vs 0 -> 18.7;
+    3: e -4, I 0.8, P 0.5, D_c 9.25 vs 7 -> 0.5 + 0.8 + 2.25 = 3.55;   4: e 0, P 0.25, D_c 9.625 vs 12.5 -> 1.05.
+    A derivative compared with the wrong epoch (delay off by one), an integral that is not clipped at 0 or
+    an EMA with alpha and 1 - alpha swapped gives other numbers."""
+    pid = PIDMultiplier(kp=1.0, ki=0.1, kd=1.0, d_delay=2, pid_delta_p_ema_alpha=0.5, pid_delta_d_ema_alpha=0.5)
+    got = [pid.update(cost, 10.0) for cost in (14.0, 18.0, 6.0, 10.0)]
+    np.testing.assert_allclose(got, [9.4, 18.7, 3.55, 1.05], rtol=1e-12)
 
 
 def test_pid_clipping_options() -> None:

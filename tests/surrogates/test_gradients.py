@@ -1,5 +1,5 @@
-"""g and b are the gradients of the surrogates (finite differences), the surrogates and KL vanish at pi_k,
-and the flat-parameter helpers round-trip."""
+"""g and b are the gradients of the surrogates (finite differences), the surrogates and KL match numpy at a
+moved policy, and the flat-parameter helpers round-trip."""
 
 from __future__ import annotations
 
@@ -63,14 +63,55 @@ def test_g_uses_the_given_advantage(tiny_batch64):
     np.testing.assert_allclose(mixed.g, plain.g - 2.0 * plain.b, atol=1e-12)
 
 
+def numpy_log_density(params: np.ndarray, act: np.ndarray, gaussian: bool) -> np.ndarray:
+    """log pi(a|s) per sample from the stored distribution parameters, in numpy (logits or mean|log-std)."""
+    if not gaussian:
+        logp = params - np.log(np.exp(params).sum(axis=1, keepdims=True))
+        return logp[np.arange(len(act)), act]
+    mean, log_std = np.split(params, 2, axis=1)
+    return (-0.5 * ((act - mean) / np.exp(log_std)) ** 2 - log_std - 0.5 * np.log(2 * np.pi)).sum(axis=1)
+
+
+def numpy_kl(old: np.ndarray, new: np.ndarray, gaussian: bool) -> float:
+    """Mean over samples of KL(pi_k || pi), summed over action dimensions (closed forms)."""
+    if not gaussian:
+        p = np.exp(old) / np.exp(old).sum(axis=1, keepdims=True)
+        q = np.exp(new) / np.exp(new).sum(axis=1, keepdims=True)
+        return float((p * np.log(p / q)).sum(axis=1).mean())
+    (m1, l1), (m2, l2) = np.split(old, 2, axis=1), np.split(new, 2, axis=1)
+    kl = l2 - l1 + (np.exp(2 * l1) + (m1 - m2) ** 2) / (2 * np.exp(2 * l2)) - 0.5
+    return float(kl.sum(axis=1).mean())
+
+
 @pytest.mark.parametrize("name", BATCHES)
-def test_surrogates_and_kl_vanish_at_the_collecting_policy(name, request):
+def test_surrogates_and_kl_match_numpy_after_a_step(name, request):
+    """At a moved policy the surrogates mean(r A) - mean(A), mean(r A_c) - mean(A_c) and the mean KL(pi_k ||
+    pi) equal a numpy computation from the stored and the new distribution parameters (log-densities and KL
+    written out in closed form). An inverted ratio (pi_k / pi), the KL's direction swapped, a KL averaged over
+    action dimensions instead of summed (Hopper), or a missing - mean(A) would fail. At pi_k itself all three
+    are 0 (which alone any formula of the form f(pi) - f(pi_k) satisfies)."""
     agent, batch = request.getfixturevalue(name)
-    values = surrogate_values(agent.actor, batch)
-    assert values.reward == pytest.approx(0.0, abs=1e-12)
-    assert values.cost == pytest.approx(0.0, abs=1e-12)
-    assert values.kl == pytest.approx(0.0, abs=1e-12)
+    at_k = surrogate_values(agent.actor, batch)
+    assert (at_k.reward, at_k.cost, at_k.kl) == (pytest.approx(0.0, abs=1e-12),) * 3
     assert float(kl_to_old(agent.actor, batch.obs, batch.old_params)) == pytest.approx(0.0, abs=1e-12)
+    params = trainable(agent.actor)
+    theta = get_flat(params)
+    gen = torch.Generator().manual_seed(5)
+    set_flat(params, theta + 0.3 * torch.randn(theta.shape, generator=gen, dtype=theta.dtype))
+    try:
+        values = surrogate_values(agent.actor, batch)
+        with torch.no_grad():
+            new = agent.actor.dist_params(batch.obs).numpy()
+    finally:
+        set_flat(params, theta)
+    old, act = batch.old_params.numpy(), batch.act.numpy()
+    gaussian = act.ndim == 2
+    ratio = np.exp(numpy_log_density(new, act, gaussian) - numpy_log_density(old, act, gaussian))
+    adv, adv_c = batch.adv.numpy(), batch.adv_c.numpy()
+    assert values.reward == pytest.approx(np.mean(ratio * adv) - np.mean(adv), rel=1e-9)
+    assert values.cost == pytest.approx(np.mean(ratio * adv_c) - np.mean(adv_c), rel=1e-9)
+    assert values.kl == pytest.approx(numpy_kl(old, new, gaussian), rel=1e-9)
+    assert values.kl > 1e-3 and abs(values.reward) > 1e-4  # a real move, not a vacuous comparison
 
 
 def test_kl_after_a_step_is_positive_and_quadratic(tiny_batch64):
