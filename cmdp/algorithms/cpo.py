@@ -5,7 +5,9 @@
 with g, b the gradients of the per-step reward and cost surrogates, c = (J_c(pi_k) - d) / T in the same
 per-step units (cmdp.surrogates.units), H the damped Fisher as a product with H^-1 g, H^-1 b from CG. The
 solver backend is ``--solver`` (analytic dual, Clarabel SOCP or cvxpy); when no x satisfies both
-constraints it returns the recovery step -sqrt(2 delta / b'H^-1 b) H^-1 b (case "infeasible").
+constraints it returns the recovery step -sqrt(2 delta / b'H^-1 b) H^-1 b (case "infeasible"); such an
+epoch logs the violation b.x + c the step leaves as ``recovery_violation`` and ``multiplier`` NaN (there is no
+cost dual), every other epoch the dual nu of the cost constraint as ``multiplier``.
 
 Line search (backtracking 0.8): a trial passes when the mean KL is <= delta, the cost surrogate rose by at
 most max(-c, 0), and, when the current policy is feasible (c <= 0, so x = 0 was a candidate and the solver's
@@ -55,5 +57,8 @@ class CPO(SecondOrderAlgorithm):
             return ProposedStep(None, None, "failed", outcome=outcome)
         solution = outcome.solution
         acceptance = Acceptance(kl_max=delta, cost_rise_max=max(-c, 0.0), reward_gain=c <= 0)
+        if solution.case == "infeasible":  # the solver's nu is then the violation left, not a multiplier
+            return ProposedStep(solution.x, acceptance, solution.case, outcome=outcome,
+                                recovery_violation=float(solution.nu))
         return ProposedStep(solution.x, acceptance, solution.case, multiplier=float(solution.nu),
                             outcome=outcome)

@@ -28,9 +28,9 @@ from typing import Any
 import torch
 from torch.distributions import Distribution, kl_divergence
 
-from cmdp.algorithms.base import Algorithm, clipped_surrogate_loss, measured_cost
+from cmdp.algorithms.base import Algorithm, clipped_surrogate_loss
 from cmdp.algorithms.first_order import FirstOrderConfig, MinibatchOptimizer
-from cmdp.algorithms.focops import CappedMultiplier, standardized
+from cmdp.algorithms.focops import NU_UNITS, CappedMultiplier, check_nu_units, nu_violation, standardized
 from cmdp.batch import Batch
 from cmdp.config import TrainConfig, check_positive, setting
 from cmdp.errors import BadInputError
@@ -45,11 +45,15 @@ class CUPConfig(FirstOrderConfig):
     nu_max: float = setting(2.0, "upper bound of nu: it is kept in [0, nu_max]")
     cup_update_iters: int = setting(40, "most passes of the projection stage (stage 2)")
     cup_target_kl: float = setting(0.02, "stage 2 stops once KL(pi_{k+1/2} || pi) on the batch exceeds this")
-    standardize_cost_adv: bool = setting(False, "divide A_c by its std for stage 2, as the authors and SafePO")
+    standardize_cost_adv: bool = setting(False, "divide A_c by its std for stage 2, as the authors' code")
+    nu_units: str = setting("episode", "units of the violation nu steps on: episode (J_c - d in the run's cost form) "
+                            "or discounted ((J_c - d) / T / (1 - gamma), the scale nu_lr 0.01 was tuned on)",
+                            choices=NU_UNITS)
 
     def validate(self) -> None:
         FirstOrderConfig.validate(self)
         check_positive(self, "nu_lr", "nu_max", "cup_update_iters", "cup_target_kl")
+        check_nu_units(self.nu_units)
         if not 0.0 <= self.nu_init <= self.nu_max:
             raise BadInputError(f"bad value for nu_init: {self.nu_init!r}; valid: a number in [0, nu_max = "
                                 f"{self.nu_max!r}]")
@@ -92,7 +96,7 @@ class CUP(Algorithm):
 
     def update(self, batch: Batch) -> dict[str, float]:
         cfg, actor = self.config, self.agent.actor
-        nu = self.nu.update(measured_cost(batch, self.train), self.train.cost_limit)
+        nu = self.nu.update(*nu_violation(batch, self.train, cfg.nu_units))
         clip = cfg.clip
         stage1 = self.improve.run(
             batch, lambda dist, mb: clipped_surrogate_loss(dist.log_prob(mb.act), mb.logp, mb.adv, clip))

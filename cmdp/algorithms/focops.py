@@ -14,7 +14,8 @@ with ratio = pi_theta(a|s) / pi_k(a|s) and the indicator evaluated without gradi
 already moved more than eta stops pulling (the per-state trust region). Each epoch:
 
 1. nu <- clip(nu + nu_lr (J_c - d), 0, nu_max): a projected gradient step of the dual on the measured episode
-   cost J_c against the limit d (the paper's dual update; the authors' code: init 0, lr 0.01, max 2);
+   cost J_c against the limit d (the paper's dual update; the authors' code: init 0, lr 0.01, max 2), in the
+   units ``nu_units`` picks (:func:`nu_violation`);
 2. minibatch Adam passes on mean(l) (:class:`~cmdp.algorithms.first_order.MinibatchOptimizer`), stopping
    early once the batch's mean KL exceeds ``target_kl`` (delta = 0.02, as the authors).
 
@@ -34,10 +35,32 @@ from cmdp.algorithms.base import Algorithm, measured_cost
 from cmdp.algorithms.first_order import FirstOrderConfig, MinibatchOptimizer
 from cmdp.batch import Batch
 from cmdp.config import TrainConfig, check_positive, setting
-from cmdp.errors import BadInputError
+from cmdp.errors import BadInputError, choice_error
 from cmdp.policies import ActorCritic
 from cmdp.solvers.multipliers import make_multiplier
 from cmdp.surrogates.objectives import surrogate_values
+from cmdp.surrogates.units import constraint_value
+
+NU_UNITS = ("episode", "discounted")
+
+
+def check_nu_units(units: str) -> None:
+    if units not in NU_UNITS:
+        raise choice_error("nu units", units, NU_UNITS)
+
+
+def nu_violation(batch: Batch, train: TrainConfig, units: str) -> tuple[float, float]:
+    """(measured, limit) for the nu step. ``"episode"``: (J_c, d) in the run's cost form. ``"discounted"``:
+    (c / (1 - gamma), 0) with c = (J_c - d) / T the per-step violation (cmdp.surrogates.units), i.e. the
+    violation of a discounted cost sum at the epoch's cost rate; the same as "episode" when the cost form is
+    discounted, and T (1 - gamma) times smaller for undiscounted episodes of T steps (1000-step episodes at
+    gamma 0.99: 10x), which is the scale the authors' nu_lr = 0.01 and nu_max = 2 were chosen for."""
+    if units == "episode":
+        return measured_cost(batch, train), train.cost_limit
+    if not 0 < train.gamma < 1:
+        raise BadInputError(f"bad value for gamma: {train.gamma!r}; valid with nu_units 'discounted': (0, 1)")
+    c = constraint_value(batch.episodes, train.cost_limit, train.cost_form, train.gamma).c
+    return c / (1.0 - train.gamma), 0.0
 
 
 @dataclass
@@ -48,10 +71,14 @@ class FOCOPSConfig(FirstOrderConfig):
     nu_lr: float = setting(0.01, "step of nu per unit of (J_c - d), in the units of the run's cost form")
     nu_max: float = setting(2.0, "upper bound of nu: it is kept in [0, nu_max]")
     standardize_cost_adv: bool = setting(False, "divide A_c by its std, as the authors' code (docs/algorithms.md 5)")
+    nu_units: str = setting("episode", "units of the violation nu steps on: episode (J_c - d in the run's cost form) "
+                            "or discounted ((J_c - d) / T / (1 - gamma), the scale nu_lr 0.01 was tuned on)",
+                            choices=NU_UNITS)
 
     def validate(self) -> None:
         FirstOrderConfig.validate(self)
         check_positive(self, "focops_lambda", "focops_eta", "nu_lr", "nu_max")
+        check_nu_units(self.nu_units)
         if not 0.0 <= self.nu_init <= self.nu_max:
             raise BadInputError(f"bad value for nu_init: {self.nu_init!r}; valid: a number in [0, nu_max = "
                                 f"{self.nu_max!r}]")
@@ -114,7 +141,7 @@ class FOCOPS(Algorithm):
 
     def update(self, batch: Batch) -> dict[str, float]:
         cfg, actor = self.config, self.agent.actor
-        nu = self.nu.update(measured_cost(batch, self.train), self.train.cost_limit)
+        nu = self.nu.update(*nu_violation(batch, self.train, cfg.nu_units))
         adv_c = standardized(batch.adv_c) if cfg.standardize_cost_adv else batch.adv_c
         lagrangian = dataclasses.replace(batch, adv=batch.adv - nu * adv_c)
 

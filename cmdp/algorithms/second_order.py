@@ -11,7 +11,8 @@ One update of a second-order method (each algorithm module fills in the middle):
 Metrics of every update (the same keys for all four algorithms and every epoch): the bookkeeping columns of
 :class:`cmdp.surrogates.UpdateRecord`, the constraint (``c`` per step, ``cost_gap`` J_c - d, ``cost_horizon``
 T, ``c_units``), the span scalars ``q`` = g'H^-1 g, ``r`` = g'H^-1 b, ``s`` = b'H^-1 b (NaN when H^-1 b is not
-computed), ``cg_residual``, the critic losses ``loss_v`` / ``loss_vc`` and the seconds spent in each phase
+computed), ``recovery_violation`` (CPO's recovery epochs; NaN otherwise), ``cg_residual``, the critic losses
+``loss_v`` / ``loss_vc`` and the seconds spent in each phase
 (``time_surrogate``, ``time_cg``, ``solve_time``, ``time_line_search``, ``time_critic``).
 """
 
@@ -68,10 +69,13 @@ class SecondOrderConfig:
     critic_lr: float = setting(1e-3, "Adam learning rate of both critics")
     critic_minibatch: int = setting(128, "samples per critic minibatch, per process")
     critic_iters: int = setting(10, "critic passes over the batch per epoch")
+    critic_l2: float = setting(0.0, "L2 penalty coef * ||theta||^2 on each critic's loss (SafePO/OmniSafe: 1e-3), >= 0")
 
     def validate(self) -> None:
         check_positive(self, "target_kl", "cg_iters", "line_search_steps", "critic_lr", "critic_minibatch",
                        "critic_iters")
+        if not self.critic_l2 >= 0:
+            raise BadInputError(f"bad value for critic_l2: {self.critic_l2!r}; valid: a number >= 0")
         if not self.cg_damping >= 0:
             raise BadInputError(f"bad value for cg_damping: {self.cg_damping!r}; valid: a number >= 0")
         if not 0 < self.fisher_fraction <= 1:
@@ -83,7 +87,8 @@ class SecondOrderConfig:
 
 
 class CriticFitter:
-    """Minibatch Adam on the squared errors of both critics (one optimiser; Adam is per-parameter)."""
+    """Minibatch Adam on the squared errors of both critics (one optimiser; Adam is per-parameter), plus
+    ``critic_l2`` ||theta||^2 over both critics' parameters when set (the logged losses exclude it)."""
 
     def __init__(self, agent: ActorCritic, config: SecondOrderConfig, generator: torch.Generator) -> None:
         self.agent, self.config, self.generator = agent, config, generator
@@ -101,7 +106,8 @@ class CriticFitter:
                 loss_v = (agent.reward_critic(batch.obs[idx]) - batch.ret[idx]).pow(2).mean()
                 loss_vc = (agent.cost_critic(batch.obs[idx]) - batch.ret_c[idx]).pow(2).mean()
                 self.optimizer.zero_grad(set_to_none=True)
-                (loss_v + loss_vc).backward()
+                penalty = cfg.critic_l2 * sum(p.pow(2).sum() for p in self.params) if cfg.critic_l2 else 0.0
+                (loss_v + loss_vc + penalty).backward()
                 distributed.average_gradients(self.params, float(len(idx)))
                 self.optimizer.step()
                 totals += torch.stack([loss_v.detach(), loss_vc.detach()]) * len(idx)
@@ -249,13 +255,15 @@ def check_backends(train: TrainConfig, problem_kind: str) -> None:
 @dataclass(frozen=True)
 class ProposedStep:
     """What an algorithm's middle part hands back: the step (None to skip), the line search's rule, the
-    solver bookkeeping, and the algorithm's multiplier for the log."""
+    solver bookkeeping, the algorithm's multiplier for the log, and for CPO's recovery step the linearised
+    violation b.x + c it leaves (``recovery_violation``; NaN otherwise)."""
 
     x: np.ndarray | None
     acceptance: Acceptance | None
     case: str
     multiplier: float = NAN
     outcome: SolveOutcome | None = None
+    recovery_violation: float = NAN
 
 
 class SecondOrderAlgorithm(Algorithm):
@@ -307,7 +315,8 @@ class SecondOrderAlgorithm(Algorithm):
         v, w = directions.v, directions.w
         q = float(data.g @ v)
         r, s = (float(data.g @ w), float(data.b @ w)) if w is not None else (NAN, NAN)
-        return {**record.metrics(), **constraint_metrics(data), "q": q, "r": r, "s": s,
+        return {**record.metrics(), **constraint_metrics(data), "recovery_violation": proposal.recovery_violation,
+                "q": q, "r": r, "s": s,
                 "cg_residual": directions.residual, **losses, "time_surrogate": data.build_time,
                 "time_cg": directions.time, "time_line_search": ls_time,
                 "time_critic": time.perf_counter() - start}

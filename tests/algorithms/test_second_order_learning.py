@@ -46,6 +46,9 @@ class Case:
     reward_tol: float = 0.25  # |reward - LP reward| allowed (TinyCMDP: LP reward 3.88, unconstrained 8.26)
     cost_tol: float = 0.3  # cost - limit allowed (TinyCMDP: limit 2, unconstrained optimum's cost 8.26)
     average: int = 1  # epochs whose policies' scores are averaged (1: the final policy)
+    gamma: float = 1.0  # the learner's discount (on top of the env's termination; see discounted_lp)
+    cost_form: str = "undiscounted"
+    cost_limit: float | None = None  # None: the CMDP's
 
     @property
     def id(self) -> str:
@@ -58,6 +61,20 @@ FAST = [
     # the paper's projected multiplier step (eq. 12): Adam's momentum overshoots lam for tens of epochs here
     Case("trpo_lag", "TinyCMDP-v0", epochs=40, steps_per_env=500, average=20,
          settings={"target_kl": 0.005, "multiplier_rule": "projected", "lagrangian_lr": 0.02}),
+]
+
+
+# The discounted cost form end to end (c = (1 - gamma)(J_c - d) with J_c = E sum_t gamma^t c_t): the learner
+# discounts by gamma = 0.9 on top of the env's termination w.p. 0.1, so its returns are the LP's at discount
+# 0.9 * 0.9 = 0.81. There, with the limit 1.0: LP reward 1.88; unconstrained 3.94 at cost 3.94; zero cost 1.18.
+DISCOUNTED = [
+    Case("cpo", "TinyCMDP-v0", epochs=20, steps_per_env=500, settings={"target_kl": 0.02}, gamma=0.9,
+         cost_form="discounted", cost_limit=1.0, cost_tol=0.2),
+    Case("pcpo", "TinyCMDP-v0", epochs=30, steps_per_env=500, settings={"target_kl": 0.02}, gamma=0.9,
+         cost_form="discounted", cost_limit=1.0, cost_tol=0.2),
+    Case("trpo_lag", "TinyCMDP-v0", epochs=40, steps_per_env=500, average=20, gamma=0.9, cost_form="discounted",
+         cost_limit=1.0, cost_tol=0.2,
+         settings={"target_kl": 0.005, "multiplier_rule": "projected", "lagrangian_lr": 0.05}),
 ]
 
 
@@ -89,10 +106,11 @@ def learn(case: Case, seed: int = 0) -> tuple[list[tuple[float, float]], object]
     envs = make_vector_env(case.task, 8)
     agent = make_actor_critic(envs.single_observation_space, envs.single_action_space, (16,))
     normalizer = IdentityNormalizer(envs.single_observation_space.shape)
-    collector = Collector(envs, agent, normalizer, 1.0, 0.95, 0.95, seed=seed)
+    collector = Collector(envs, agent, normalizer, case.gamma, 0.95, 0.95, seed=seed)
     cls = algorithm_class(case.algo)
-    train = TrainConfig(algo=case.algo, task=case.task, seed=seed, num_envs=8, gamma=1.0,
-                        cost_limit=cmdp.cost_limit)
+    limit = cmdp.cost_limit if case.cost_limit is None else case.cost_limit
+    train = TrainConfig(algo=case.algo, task=case.task, seed=seed, num_envs=8, gamma=case.gamma,
+                        cost_limit=limit, cost_form=case.cost_form)
     algorithm = cls(agent, build(cls.Config, {"critic_minibatch": 512, **case.settings}), train)
     eye = torch.eye(cmdp.n_states)
     scores = []
@@ -101,21 +119,29 @@ def learn(case: Case, seed: int = 0) -> tuple[list[tuple[float, float]], object]
         with torch.no_grad():
             probs = agent.actor.distribution(eye).probs.double().numpy()
         probs /= probs.sum(axis=1, keepdims=True)
-        scores.append(evaluate_policy(cmdp.P, cmdp.R, cmdp.C, cmdp.rho0, cmdp.gamma, probs))
+        scores.append(evaluate_policy(cmdp.P, cmdp.R, cmdp.C, cmdp.rho0, cmdp.gamma * case.gamma, probs))
     envs.close()
     return scores, cmdp
 
 
 def check(case: Case) -> None:
     scores, cmdp = learn(case)
-    optimum = solve_cmdp_lp(cmdp.P, cmdp.R, cmdp.C, cmdp.rho0, cmdp.gamma, cmdp.cost_limit)
+    limit = cmdp.cost_limit if case.cost_limit is None else case.cost_limit
+    optimum = solve_cmdp_lp(cmdp.P, cmdp.R, cmdp.C, cmdp.rho0, cmdp.gamma * case.gamma, limit)
     reward, cost = np.mean(scores[-case.average:], axis=0)
     assert abs(reward - optimum.reward_return) <= case.reward_tol, (reward, cost, optimum.reward_return)
-    assert cost <= cmdp.cost_limit + case.cost_tol, (reward, cost, cmdp.cost_limit)
+    assert cost <= limit + case.cost_tol, (reward, cost, limit)
 
 
 @pytest.mark.parametrize("case", FAST, ids=lambda c: c.id)
 def test_reaches_the_lp_optimum_on_tiny_cmdp(case):
+    check(case)
+
+
+@pytest.mark.parametrize("case", DISCOUNTED, ids=lambda c: c.id)
+def test_reaches_the_discounted_lp_optimum_with_the_discounted_cost_form(case):
+    """The discounted form's c, measured J_c and limit in matching units: a c off by the (1 - gamma) factor,
+    or J_c measured undiscounted, moves the policy to the wrong cost."""
     check(case)
 
 

@@ -105,6 +105,15 @@ def test_pid_all_three_terms_by_hand() -> None:
     np.testing.assert_allclose(got, [9.4, 18.7, 3.55, 1.05], rtol=1e-12)
 
 
+def test_pid_with_no_averaging_and_delay_one_is_stooke_algorithm_2() -> None:
+    """Both EMAs off and d_delay 1 give Stooke et al.'s Algorithm 2: lam = (kp e + I + kd (J_c - J_c,prev)_+)_+,
+    I = (I + ki e)_+, J_c,prev = 0 before the first update. By hand (kp 1, ki 0.1, kd 1, limit 25, costs 30, 35,
+    20): 5 + 0.5 + 30 = 35.5; 10 + 1.5 + 5 = 16.5; (-5 + 1.0 + 0)_+ = 0. The derivative on a window or an EMA
+    left on fails (docs/algorithms.md section 4)."""
+    pid = PIDMultiplier(kp=1.0, ki=0.1, kd=1.0, d_delay=1, pid_delta_p_ema_alpha=0.0, pid_delta_d_ema_alpha=0.0)
+    np.testing.assert_allclose([pid.update(c, 25.0) for c in (30.0, 35.0, 20.0)], [35.5, 16.5, 0.0], rtol=1e-12)
+
+
 def test_pid_clipping_options() -> None:
     big = [(LIMIT + 1000.0, LIMIT)] * 5
     diff = PIDMultiplier(kp=1.0, ki=1.0, diff_norm=True)
