@@ -175,7 +175,11 @@ def test_cpo_step_is_the_solution_of_its_subproblem(tiny, c_scale):
     cvx = solve(so.CPOProblem(g=data.g, b=data.b, c=data.c, delta=delta, H=H), backend="cvxpy")
     np.testing.assert_allclose(step.x, cvx.x, atol=1e-3 * np.linalg.norm(cvx.x))
     assert step.acceptance.kl_max == delta
-    assert step.multiplier == pytest.approx(float(step.outcome.solution.nu))
+    if step.case == "infeasible":  # nu is the violation left by the recovery step, logged under its own name
+        assert math.isnan(step.multiplier)
+        assert step.recovery_violation == pytest.approx(float(step.outcome.solution.nu))
+    else:
+        assert step.multiplier == pytest.approx(float(step.outcome.solution.nu))
 
 
 # ------------------------------------------------------------------------------- failures, fallback, verify
