@@ -14,7 +14,8 @@ with ratio = pi_theta(a|s) / pi_k(a|s) and the indicator evaluated without gradi
 already moved more than eta stops pulling (the per-state trust region). Each epoch:
 
 1. nu <- clip(nu + nu_lr (J_c - d), 0, nu_max): a projected gradient step of the dual on the measured episode
-   cost J_c against the limit d (the paper's dual update; the authors' code: init 0, lr 0.01, max 2);
+   cost J_c against the limit d (the paper's dual update; the authors' code: init 0, lr 0.01, max 2), in the
+   units ``nu_units`` picks (:func:`nu_violation`);
 2. minibatch Adam passes on mean(l) (:class:`~cmdp.algorithms.first_order.MinibatchOptimizer`), stopping
    early once the batch's mean KL exceeds ``target_kl`` (delta = 0.02, as the authors).
 
@@ -41,14 +42,36 @@ from typing import Any
 import torch
 from torch.distributions import Distribution, kl_divergence
 
-from cmdp.algorithms.base import Algorithm, constraint_columns, measured_costs
+from cmdp.algorithms.base import Algorithm, constraint_columns, constraint_values, measured_costs
 from cmdp.algorithms.first_order import FirstOrderConfig, MinibatchOptimizer
 from cmdp.batch import Batch
 from cmdp.config import TrainConfig, check_positive, setting
-from cmdp.errors import BadInputError
+from cmdp.errors import BadInputError, choice_error
 from cmdp.policies import ActorCritic
 from cmdp.solvers.multipliers import MultiplierVector, make_multiplier
 from cmdp.surrogates.objectives import surrogate_values
+
+NU_UNITS = ("episode", "discounted")
+
+
+def check_nu_units(units: str) -> None:
+    if units not in NU_UNITS:
+        raise choice_error("nu units", units, NU_UNITS)
+
+
+def nu_violation(batch: Batch, train: TrainConfig, units: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """(measured, limits), one entry per constraint, for the nu step. ``"episode"``: (J_c_i, d_i) in the run's
+    cost form. ``"discounted"``: (c_i / (1 - gamma), 0) with c_i = (J_c_i - d_i) / T the per-step violation
+    (cmdp.surrogates.units), i.e. the violation of a discounted cost sum at the epoch's cost rate; the same as
+    "episode" when the cost form is discounted, and T (1 - gamma) times smaller for undiscounted episodes of T
+    steps (1000-step episodes at gamma 0.99: 10x), which is the scale the authors' nu_lr = 0.01 and nu_max = 2
+    were chosen for."""
+    if units == "episode":
+        return tuple(measured_costs(batch, train)), tuple(train.cost_limits())
+    if not 0 < train.gamma < 1:
+        raise BadInputError(f"bad value for gamma: {train.gamma!r}; valid with nu_units 'discounted': (0, 1)")
+    values = constraint_values(batch, train)
+    return tuple(v.c / (1.0 - train.gamma) for v in values), (0.0,) * len(values)
 
 
 @dataclass
@@ -59,10 +82,14 @@ class FOCOPSConfig(FirstOrderConfig):
     nu_lr: float = setting(0.01, "step of nu per unit of (J_c - d), in the units of the run's cost form")
     nu_max: float = setting(2.0, "upper bound of nu: it is kept in [0, nu_max]")
     standardize_cost_adv: bool = setting(False, "divide A_c by its std, as the authors' code (docs/algorithms.md 5)")
+    nu_units: str = setting("episode", "units of the violation nu steps on: episode (J_c - d in the run's cost form) "
+                            "or discounted ((J_c - d) / T / (1 - gamma), the scale nu_lr 0.01 was tuned on)",
+                            choices=NU_UNITS)
 
     def validate(self) -> None:
         FirstOrderConfig.validate(self)
         check_positive(self, "focops_lambda", "focops_eta", "nu_lr", "nu_max")
+        check_nu_units(self.nu_units)
         if not 0.0 <= self.nu_init <= self.nu_max:
             raise BadInputError(f"bad value for nu_init: {self.nu_init!r}; valid: a number in [0, nu_max = "
                                 f"{self.nu_max!r}]")
@@ -130,7 +157,7 @@ class FOCOPS(Algorithm):
 
     def update(self, batch: Batch) -> dict[str, float]:
         cfg, actor = self.config, self.agent.actor
-        nus = self.nu.update(measured_costs(batch, self.train), self.train.cost_limits())
+        nus = self.nu.update(*nu_violation(batch, self.train, cfg.nu_units))
         adv_c = standardized(batch.adv_c) if cfg.standardize_cost_adv else batch.adv_c
         if adv_c.ndim == 1:
             lagrangian = dataclasses.replace(batch, adv=batch.adv - nus[0] * adv_c)

@@ -7,13 +7,20 @@ Each epoch: (1) update the multiplier from the measured episode cost J_c against
 Several constraints (``--cost-keys K1,K2,...``): one multiplier per constraint, each updated from its own J_c_i
 against its own d_i, and PPO on (A - sum_i lam_i A_c_i) / (1 + sum_i lam_i). The log's ``multiplier`` is then
 sum_i lam_i, with ``multiplier_<key>`` and ``cost_gap_<key>`` (J_c_i - d_i) per key.
+
+The clip: on the combined advantage (``lagrangian_clip = "combined"``, as SafePO/OmniSafe), or on the reward
+term only as Ray et al. (2019): (L_clip(A) + lam mean(ratio A_c)) / (1 + lam) (``"reward"``). Defaults and
+why: docs/algorithms.md.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
+
+import torch
 
 from cmdp.algorithms.base import (
     Algorithm,
@@ -25,12 +32,17 @@ from cmdp.algorithms.base import (
 from cmdp.algorithms.first_order import FirstOrderConfig, MinibatchOptimizer
 from cmdp.batch import Batch
 from cmdp.config import TrainConfig, setting
-from cmdp.errors import choice_error
+from cmdp.errors import BadInputError, choice_error
 from cmdp.policies import ActorCritic
 from cmdp.solvers.multipliers import MultiplierVector, make_multiplier
 from cmdp.surrogates.objectives import surrogate_values
 
 MULTIPLIER_RULES = ("adam", "projected")
+# Each rule's default step per unit of (J_c - d). Adam's step is ~lr whatever the violation's size (SafePO's and
+# OmniSafe's 0.035); the projected step is lr * (J_c - d), so in episode-cost units (violations of tens on the
+# Safety-Gymnasium tasks) it needs a far smaller lr to move lam by a comparable amount.
+DEFAULT_LAGRANGIAN_LR = {"adam": 0.035, "projected": 0.005}
+LAGRANGIAN_CLIPS = ("combined", "reward")
 
 
 @dataclass
@@ -40,19 +52,47 @@ class LagrangeConfig:
     multiplier_rule: str = setting("adam", "rule updating the Lagrange multiplier: adam (Adam on -lam (J_c - d), "
                                    "as SafePO/OmniSafe) or projected (the paper's eq. 12)", choices=MULTIPLIER_RULES)
     lagrangian_init: float = setting(0.001, "initial Lagrange multiplier lam, >= 0")
-    lagrangian_lr: float = setting(0.035, "learning rate of the multiplier per unit of (J_c - d)")
+    lagrangian_lr: float = setting(0.0, "learning rate of the multiplier per unit of (J_c - d); 0: the rule's "
+                                   "default (adam 0.035, as SafePO/OmniSafe; projected 0.005)")
 
     def make_multiplier(self):
         if self.multiplier_rule not in MULTIPLIER_RULES:
             raise choice_error("multiplier rule", self.multiplier_rule, MULTIPLIER_RULES)
-        return make_multiplier(self.multiplier_rule, init=self.lagrangian_init, lr=self.lagrangian_lr)
+        if not self.lagrangian_lr >= 0:
+            raise BadInputError(f"bad value for lagrangian_lr: {self.lagrangian_lr!r}; valid: a number > 0, or 0 "
+                                "for the rule's default")
+        lr = self.lagrangian_lr or DEFAULT_LAGRANGIAN_LR[self.multiplier_rule]
+        return make_multiplier(self.multiplier_rule, init=self.lagrangian_init, lr=lr)
 
 
 @dataclass
 class PPOLagConfig(FirstOrderConfig, LagrangeConfig):
+    lagrangian_clip: str = setting("combined", "what PPO's clip applies to: combined ((A - lam A_c) / (1 + lam), "
+                                   "SafePO/OmniSafe) or reward (the reward term only, Ray et al.)",
+                                   choices=LAGRANGIAN_CLIPS)
+
     def validate(self) -> None:
         FirstOrderConfig.validate(self)
         self.make_multiplier()
+        if self.lagrangian_clip not in LAGRANGIAN_CLIPS:
+            raise choice_error("lagrangian clip", self.lagrangian_clip, LAGRANGIAN_CLIPS)
+
+
+def reward_clipped_lagrangian_loss(logp: torch.Tensor, old_logp: torch.Tensor, adv: torch.Tensor,
+                                   adv_c: torch.Tensor, lam: float | Sequence[float], clip: float) -> torch.Tensor:
+    """Ray et al.'s PPO-L loss: (L_clip(A) + lam (mean(ratio A_c) - mean(A_c))) / (1 + lam); shapes [N].
+
+    With m constraints (``adv_c [N, m]``, ``lam`` m multipliers): (L_clip(A) + sum_i lam_i (mean(ratio A_c_i) -
+    mean(A_c_i))) / (1 + sum_i lam_i)."""
+    ratio = torch.exp(logp - old_logp)
+    if adv_c.ndim == 1:
+        total = float(lam) if isinstance(lam, float | int) else float(lam[0])
+        cost = total * ((ratio * adv_c).mean() - adv_c.mean())
+    else:
+        lams = torch.as_tensor(list(lam), dtype=adv_c.dtype)
+        cost = ((ratio[:, None] * adv_c).mean(0) - adv_c.mean(0)) @ lams
+        total = float(lams.sum())
+    return (clipped_surrogate_loss(logp, old_logp, adv, clip) + cost) / (1.0 + total)
 
 
 class PPOLag(Algorithm):
@@ -68,10 +108,14 @@ class PPOLag(Algorithm):
         costs, limits = measured_costs(batch, self.train), self.train.cost_limits()
         lams = self.multiplier.update(costs, limits)
         lam = lams[0] if len(lams) == 1 else lams
-        lagrangian = dataclasses.replace(batch, adv=lagrangian_advantage(batch.adv, batch.adv_c, lam))
         clip = self.config.clip
-        metrics = self.learner.run(
-            lagrangian, lambda dist, mb: clipped_surrogate_loss(dist.log_prob(mb.act), mb.logp, mb.adv, clip))
+        if self.config.lagrangian_clip == "reward":
+            metrics = self.learner.run(batch, lambda dist, mb: reward_clipped_lagrangian_loss(
+                dist.log_prob(mb.act), mb.logp, mb.adv, mb.adv_c, lam, clip))
+        else:
+            lagrangian = dataclasses.replace(batch, adv=lagrangian_advantage(batch.adv, batch.adv_c, lam))
+            metrics = self.learner.run(
+                lagrangian, lambda dist, mb: clipped_surrogate_loss(dist.log_prob(mb.act), mb.logp, mb.adv, clip))
         after = surrogate_values(self.agent.actor, batch)
         return {**metrics, "multiplier": sum(lams), "surr_reward_actual": after.reward,
                 "surr_cost_actual": after.cost, **constraint_columns(self.train, "multiplier", lams),

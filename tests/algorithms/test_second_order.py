@@ -175,7 +175,11 @@ def test_cpo_step_is_the_solution_of_its_subproblem(tiny, c_scale):
     cvx = solve(so.CPOProblem(g=data.g, b=data.b, c=data.c, delta=delta, H=H), backend="cvxpy")
     np.testing.assert_allclose(step.x, cvx.x, atol=1e-3 * np.linalg.norm(cvx.x))
     assert step.acceptance.kl_max == delta
-    assert step.multiplier == pytest.approx(float(step.outcome.solution.nu))
+    if step.case == "infeasible":  # nu is the violation left by the recovery step, logged under its own name
+        assert math.isnan(step.multiplier)
+        assert step.recovery_violation == pytest.approx(float(step.outcome.solution.nu))
+    else:
+        assert step.multiplier == pytest.approx(float(step.outcome.solution.nu))
 
 
 # ------------------------------------------------------------------------------- failures, fallback, verify
@@ -261,9 +265,9 @@ def test_every_algorithm_logs_the_same_bookkeeping_keys_each_epoch():
         assert all(isinstance(v, (float, str)) for v in first.values()), name
         if name == "trpo_lag":
             assert first["multiplier"] > 0
-        if name in ("cpo", "pcpo"):
-            assert first["kl_pred"] == pytest.approx(algo.config.target_kl, rel=0.05) or first["case"] in (
-                "cost-active", "no-projection", "projected")
+        if name == "cpo":  # the step fills the trust region in these cases (PCPO's kl_pred: its own test)
+            assert first["case"] in ("cost-inactive", "both-active", "infeasible"), first["case"]
+            assert first["kl_pred"] == pytest.approx(algo.config.target_kl, rel=1e-3)
 
 
 def test_bad_settings_are_refused_with_the_valid_values():
