@@ -15,13 +15,15 @@ import torch
 from torch.distributions import Distribution
 
 from cmdp import distributed
+from cmdp.algorithms.flat_engine import FlatEngine, PackedBatch
 from cmdp.batch import Batch
 from cmdp.config import TrainConfig, check_positive, setting
-from cmdp.errors import BadInputError
+from cmdp.errors import BadInputError, choice_error
 from cmdp.policies import ActorCritic, mean_kl
 from cmdp.policies.stacked import StackedMLP
 
 ActorLoss = Callable[[Distribution, Batch], torch.Tensor]
+ENGINES = ("flat", "autograd")
 
 
 @dataclass
@@ -38,10 +40,15 @@ class FirstOrderConfig:
     max_grad_norm: float = setting(40.0, "gradient-norm clip, per network")
     entropy_coef: float = setting(0.0, "weight of the policy entropy bonus in the actor loss")
     kl_check_every: int = setting(0, "also check the KL every this many minibatches (0: only after each pass)")
-    compile: bool = setting(False, "torch.compile the minibatch losses: ~30 s start-up, pays back over long runs")
+    compile: bool = setting(False, "torch.compile the minibatch losses: ~30 s start-up, pays back over long runs "
+                            "(uses the autograd engine)")
+    engine: str = setting("flat", "minibatch engine: flat (one flat buffer, hand-derived MLP trunk, one Adam "
+                          "step; docs/speed.md) or autograd (torch.optim.Adam on a StackedMLP)", choices=ENGINES)
 
     def validate(self) -> None:
         check_positive(self, "actor_lr", "update_iters", "minibatch_size", "target_kl", "clip", "max_grad_norm")
+        if self.engine not in ENGINES:
+            raise choice_error("engine", self.engine, ENGINES)
         for name in ("critic_lr", "kl_check_every"):
             if getattr(self, name) < 0:
                 raise BadInputError(f"bad value for {name}: {getattr(self, name)!r}; valid: a number >= 0")
@@ -69,6 +76,17 @@ class MinibatchOptimizer:
         self.generator = torch.Generator().manual_seed(train.seed + 7919 * distributed.rank())
         self._losses = torch.compile(self._minibatch_losses, dynamic=False) if config.compile else \
             self._minibatch_losses
+        # The fast engine (cmdp/algorithms/flat_engine.py) where it applies; the autograd path above otherwise.
+        critics = [agent.reward_critic.net, agent.cost_critic.net]
+        self.fast: FlatEngine | None = None
+        if config.engine == "flat" and not config.compile and FlatEngine.supports(agent.actor, critics):
+            self.fast = FlatEngine(agent.actor, critics, self._critic_targets, config.max_grad_norm,
+                                   config.entropy_coef)
+
+    @staticmethod
+    def _critic_targets(mb: Batch) -> torch.Tensor:
+        """The critics' regression targets ``[2, B]``: reward returns, cost returns."""
+        return torch.stack([mb.ret, mb.ret_c])
 
     def _distribution(self, obs: torch.Tensor) -> tuple[Distribution, torch.Tensor]:
         """The actor's distribution and the stacked output ``[3, B, width]`` (critic values in rows 1, 2)."""
@@ -107,20 +125,26 @@ class MinibatchOptimizer:
 
     def run(self, batch: Batch, actor_loss: ActorLoss) -> dict[str, float]:
         """All passes over ``batch`` with ``actor_loss(new_distribution, minibatch)``; returns metrics."""
-        cfg, actor = self.config, self.agent.actor
-        self.stack.pack()
+        cfg, actor, fast = self.config, self.agent.actor, self.fast
         actor_lr = self.actor_lr()
-        self.optimizer.param_groups[1]["lr"] = actor_lr
-        lr = torch.tensor([actor_lr, cfg.critic_lr, cfg.critic_lr]).view(-1, 1, 1)
+        if fast is None:
+            self.stack.pack()
+            self.optimizer.param_groups[1]["lr"] = actor_lr
+            lr = torch.tensor([actor_lr, cfg.critic_lr, cfg.critic_lr]).view(-1, 1, 1)
+            params = self.stack.parameters() + self.actor_extra
+        else:
+            fast.begin([actor_lr, cfg.critic_lr, cfg.critic_lr])
+            packed = PackedBatch(batch)
         old_dist = actor.distribution_from_params(batch.old_params)
-        params = self.stack.parameters() + self.actor_extra
         n = len(batch)
         n_minibatches = distributed.minibatch_count(n, cfg.minibatch_size)
         passes, kl = 0, 0.0
         totals = torch.zeros(3)
+
         def kl_now() -> float:
             with torch.no_grad():
-                return float(distributed.weighted_mean(mean_kl(old_dist, self._distribution(batch.obs)[0]), n))
+                new = self._distribution(batch.obs)[0] if fast is None else fast.distribution(batch.obs)
+                return float(distributed.weighted_mean(mean_kl(old_dist, new), n))
 
         stop = False
         for passes in range(1, cfg.update_iters + 1):  # noqa: B007 (passes is reported)
@@ -129,6 +153,9 @@ class MinibatchOptimizer:
                 if cfg.kl_check_every and step and step % cfg.kl_check_every == 0 and kl_now() > cfg.target_kl:
                     stop = True
                     break
+                if fast is not None:
+                    totals += fast.step(packed.minibatch(idx), actor_loss, float(len(idx))) * len(idx)
+                    continue
                 loss_pi, loss_v, loss_vc = self._losses(batch.minibatch(idx), actor_loss)
                 self.optimizer.zero_grad(set_to_none=True)
                 (loss_pi + loss_v + loss_vc).backward()
@@ -139,17 +166,30 @@ class MinibatchOptimizer:
             kl = kl_now()
             if stop or kl > cfg.target_kl:
                 break
-        self.stack.unpack()
+        if fast is None:
+            self.stack.unpack()
+        else:
+            fast.end()
         self.updates_done += 1
         loss_pi, loss_v, loss_vc = (totals / n).tolist()
         return {"kl": kl, "update_passes": float(passes), "loss_pi": loss_pi, "loss_v": loss_v,
                 "loss_vc": loss_vc, "actor_lr": actor_lr}
 
     def state_dict(self) -> dict[str, Any]:
-        return {"optimizer": self.optimizer.state_dict(), "updates_done": self.updates_done,
-                "generator": self.generator.get_state()}
+        optimizer = self.optimizer.state_dict() if self.fast is None else self.fast.state_dict()
+        return {"optimizer": optimizer, "updates_done": self.updates_done, "generator": self.generator.get_state()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.optimizer.load_state_dict(state["optimizer"])
+        saved = state["optimizer"]
+        flat_saved = saved.get("engine") == "flat"
+        if self.fast is not None and flat_saved:
+            self.fast.load_state_dict(saved)
+        elif self.fast is not None:  # a checkpoint of the autograd engine (or of a cmdp before the flat one)
+            self.fast.load_torch_adam(saved, self.stack)
+        elif flat_saved:
+            raise BadInputError("bad value for engine: 'autograd'; this checkpoint's optimiser state was saved "
+                                "by the flat engine: resume with --engine flat")
+        else:
+            self.optimizer.load_state_dict(saved)
         self.updates_done = state["updates_done"]
         self.generator.set_state(state["generator"])

@@ -13,6 +13,8 @@ import torch
 from torch import nn
 from torch.distributions import Categorical, Distribution, Independent, Normal
 
+from cmdp.policies.diag_gaussian import DiagGaussian
+
 ACTIVATIONS: dict[str, type[nn.Module]] = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU}
 
 
@@ -49,6 +51,11 @@ class Actor(nn.Module):
     def distribution(self, obs: torch.Tensor) -> Distribution:
         return self.distribution_from_params(self.dist_params(obs))
 
+    def head_distribution(self, out: torch.Tensor) -> Distribution:
+        """The distribution for the MLP's output ``out`` in the fewest operations (the fast update engine's
+        loss head); the same distribution as ``distribution_from_params(params_from_output(out))``."""
+        return self.distribution_from_params(self.params_from_output(out))
+
     def deterministic_action(self, obs: torch.Tensor) -> torch.Tensor:
         raise NotImplementedError
 
@@ -72,6 +79,9 @@ class GaussianActor(Actor):
     def distribution_from_params(self, params: torch.Tensor) -> Distribution:
         mean, log_std = params.split(self.act_dim, dim=-1)
         return Independent(Normal(mean, log_std.exp(), validate_args=False), 1, validate_args=False)
+
+    def head_distribution(self, out: torch.Tensor) -> Distribution:
+        return DiagGaussian(out, self.log_std)
 
     def deterministic_action(self, obs: torch.Tensor) -> torch.Tensor:
         return self.net(obs)

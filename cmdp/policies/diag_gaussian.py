@@ -1,0 +1,92 @@
+"""A diagonal Gaussian with a state-independent log-std, in as few tensor operations as it takes.
+
+``Independent(Normal(mean, log_std.exp()), 1)`` spends most of a 64-sample minibatch's loss head in the
+distribution machinery (broadcasting the log-std to every state, validating shapes, ``Normal.log_prob``'s
+general formula). ``DiagGaussian`` is the same distribution written directly: ``log_prob`` is
+``-0.5 sum_i ((a_i - mu_i) e^{-s_i})^2 - sum_i s_i - (k / 2) log 2 pi`` with ``s`` the log-std ``[k]``. It is a
+``torch.distributions.Distribution`` (batch shape ``[N]``, event shape ``[k]``), with ``kl_divergence``
+registered against itself and against ``Independent(Normal)`` (the form ``Actor.distribution_from_params``
+builds for stored old policies), so an algorithm's loss written for one works with the other.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch.distributions import Distribution, Independent, Normal, kl_divergence, register_kl
+
+_HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
+
+
+class DiagGaussian(Distribution):
+    """N(mean, diag(exp(log_std))^2): ``mean [N, k]``, ``log_std [k]`` (shared by every state) or ``[N, k]``."""
+
+    arg_constraints: dict = {}
+    has_rsample = True
+
+    def __init__(self, mean: torch.Tensor, log_std: torch.Tensor) -> None:
+        self.loc, self.log_std = mean, log_std
+        super().__init__(mean.shape[:-1], mean.shape[-1:], validate_args=False)
+
+    @property
+    def mean(self) -> torch.Tensor:
+        return self.loc
+
+    @property
+    def stddev(self) -> torch.Tensor:
+        return self.log_std.exp().expand_as(self.loc)
+
+    @property
+    def variance(self) -> torch.Tensor:
+        return self.stddev.pow(2)
+
+    def log_prob(self, value: torch.Tensor) -> torch.Tensor:
+        """Summed over the action dimensions: ``[N]``."""
+        z = (value - self.loc) * torch.exp(-self.log_std)
+        return -0.5 * z.square().sum(-1) - (self.log_std.sum(-1) + self.loc.shape[-1] * _HALF_LOG_2PI)
+
+    def entropy(self) -> torch.Tensor:
+        """``[N]``: sum_i s_i + (k / 2)(1 + log 2 pi)."""
+        per_state = self.log_std.sum(-1) + self.loc.shape[-1] * (0.5 + _HALF_LOG_2PI)
+        return per_state.expand(self.batch_shape)
+
+    def rsample(self, sample_shape: torch.Size = torch.Size()) -> torch.Tensor:  # noqa: B008
+        shape = self._extended_shape(sample_shape)
+        return self.loc + torch.randn(shape, dtype=self.loc.dtype) * self.log_std.exp()
+
+    def as_independent(self) -> Independent:
+        return Independent(Normal(self.loc, self.stddev, validate_args=False), 1, validate_args=False)
+
+
+def _kl(mu_p: torch.Tensor, s_p: torch.Tensor, mu_q: torch.Tensor, s_q: torch.Tensor) -> torch.Tensor:
+    """KL(N(mu_p, e^{2 s_p}) || N(mu_q, e^{2 s_q})) summed over the last dimension: ``[N]``."""
+    var_ratio = torch.exp(2.0 * (s_p - s_q))
+    t = ((mu_p - mu_q) * torch.exp(-s_q)).square()
+    return (0.5 * (var_ratio + t - 1.0) - (s_p - s_q)).sum(-1)
+
+
+def _normal_parts(d: Independent) -> tuple[torch.Tensor, torch.Tensor]:
+    base = d.base_dist
+    if not isinstance(base, Normal) or d.reinterpreted_batch_ndims != 1:
+        raise NotImplementedError("KL of DiagGaussian needs Independent(Normal, 1)")
+    return base.loc, base.scale.log()
+
+
+@register_kl(DiagGaussian, DiagGaussian)
+def _kl_diag_diag(p: DiagGaussian, q: DiagGaussian) -> torch.Tensor:
+    return _kl(p.loc, p.log_std, q.loc, q.log_std)
+
+
+@register_kl(DiagGaussian, Independent)
+def _kl_diag_independent(p: DiagGaussian, q: Independent) -> torch.Tensor:
+    mu_q, s_q = _normal_parts(q)
+    return _kl(p.loc, p.log_std, mu_q, s_q)
+
+
+@register_kl(Independent, DiagGaussian)
+def _kl_independent_diag(p: Independent, q: DiagGaussian) -> torch.Tensor:
+    if not isinstance(p.base_dist, Normal):
+        return kl_divergence(p, q.as_independent())
+    mu_p, s_p = _normal_parts(p)
+    return _kl(mu_p, s_p, q.loc, q.log_std)
