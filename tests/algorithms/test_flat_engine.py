@@ -138,8 +138,7 @@ def test_whole_update_matches_autograd_engine(entropy, max_grad_norm):
         agent, opt = _engine(engine, entropy, max_grad_norm)
         assert (opt.fast is not None) == (engine == "flat")
         batch = _fixed_batch(agent)
-        clip = 0.2
-        metrics = opt.run(batch, lambda d, mb: clipped_surrogate_loss(d.log_prob(mb.act), mb.logp, mb.adv, clip))
+        metrics = opt.run(batch, lambda d, mb: clipped_surrogate_loss(d.log_prob(mb.act), mb.logp, mb.adv, 0.2))
         results.append((agent.state_dict(), metrics))
     (ref, m_ref), (got, m_got) = results
     moved = max(float((ref[k] - _engine("autograd")[0].state_dict()[k]).abs().max()) for k in ref)
