@@ -40,7 +40,7 @@ def env_alone(task: str, steps: int, num_envs: int = 2) -> float:
     return steps / (time.perf_counter() - start)
 
 
-def ours(task: str, epochs: int, steps_per_epoch: int) -> dict:
+def ours(task: str, epochs: int, steps_per_epoch: int, engine: str = "flat") -> dict:
     from cmdp.algorithms import algorithm_class
     from cmdp.config import TrainConfig
     from cmdp.trainer import train
@@ -56,7 +56,7 @@ def ours(task: str, epochs: int, steps_per_epoch: int) -> dict:
         tensorboard=False,
         progress_bar=False,
     )
-    algo = algorithm_class("ppo_lag").Config(update_iters=40, minibatch_size=64)
+    algo = algorithm_class("ppo_lag").Config(update_iters=40, minibatch_size=64, engine=engine)
     start = time.perf_counter()
     train(cfg, algo)
     wall = time.perf_counter() - start
@@ -107,12 +107,15 @@ def main() -> None:
     parser.add_argument("--task", default="SafetyHopperVelocity-v1")
     parser.add_argument("--epochs", type=int, default=2)
     parser.add_argument("--steps-per-epoch", type=int, default=20000)
+    parser.add_argument("--engines", default="flat", help="comma-separated first-order engines to time "
+                        "(flat, autograd: the engine before issue 13)")
     args = parser.parse_args()
     import torch
 
     torch.set_num_threads(1)
     alone = env_alone(args.task, args.steps_per_epoch)
-    mine = ours(args.task, args.epochs, args.steps_per_epoch)
+    mine_all = {e: ours(args.task, args.epochs, args.steps_per_epoch, e) for e in args.engines.split(",")}
+    mine = next(iter(mine_all.values()))
     theirs = baseline(args.task, args.epochs, args.steps_per_epoch)
 
     def summary(result: dict) -> tuple[float, float, float]:
@@ -127,18 +130,20 @@ def main() -> None:
     print("| | rollout s/epoch | update s/epoch | whole loop steps/s | wall s (incl. start-up) |")
     print("|---|---|---|---|---|")
     print(f"| env alone (vector env, random actions) | | | {alone:,.0f} | |")
+    for engine, result in mine_all.items():
+        r, u, s_ = summary(result)
+        passes = np.mean([e["passes"] for e in result["epochs"]])
+        print(f"| cmdp PPO-L, engine {engine} (mean {passes:.0f} passes) | {r:.1f} | {u:.1f} | {s_:,.0f} | "
+              f"{result['wall_s']:.0f} |")
     r, u, sps = summary(mine)
-    passes = np.mean([e["passes"] for e in mine["epochs"]])
-    print(
-        f"| cmdp PPO-L (mean {passes:.0f} passes) | {r:.1f} | {u:.1f} | {sps:,.0f} | {mine['wall_s']:.0f} |"
-    )
     if theirs:
         r2, u2, sps2 = summary(theirs)
         print(f"| OmniSafe 0.5.0 PPOLag | {r2:.1f} | {u2:.1f} | {sps2:,.0f} | {theirs['wall_s']:.0f} |")
-        print(
-            f"\nratio cmdp / OmniSafe, whole loop steps/s: {sps / sps2:.2f}x "
-            f"(wall clock incl. start-up: {theirs['wall_s'] / mine['wall_s']:.2f}x)"
-        )
+        for engine, result in mine_all.items():
+            print(
+                f"\nratio cmdp ({engine}) / OmniSafe, whole loop steps/s: {summary(result)[2] / sps2:.2f}x "
+                f"(wall clock incl. start-up: {theirs['wall_s'] / result['wall_s']:.2f}x)"
+            )
 
 
 if __name__ == "__main__":
