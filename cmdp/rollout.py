@@ -25,6 +25,7 @@ from cmdp.advantages import gae
 from cmdp.batch import Batch, EpisodeStats
 from cmdp.envs import final_observations, step_costs
 from cmdp.policies import ActorCritic, IdentityNormalizer, RunningNormalizer
+from cmdp.policies.numpy_policy import NumpyPolicy
 from cmdp.policies.stacked import StackedMLP
 
 Episode = tuple[float, float, float, float]  # return, cost, length, discounted cost
@@ -38,7 +39,7 @@ class Collector:
     """Owns the vector env's current observation and the per-env running episode sums between epochs."""
 
     def __init__(self, envs: gym.vector.VectorEnv, agent: ActorCritic, normalizer: RunningNormalizer,
-                 gamma: float, lam: float, lam_c: float, seed: int, window: int = 100) -> None:
+                 gamma: float, lam: float, lam_c: float, seed: int, window: int = 100, fast: bool = True) -> None:
         self.envs, self.agent, self.normalizer = envs, agent, normalizer
         self.gamma, self.lam, self.lam_c = gamma, lam, lam_c
         self.num_envs = envs.num_envs
@@ -48,6 +49,9 @@ class Collector:
             self.act_low, self.act_high = space.low, space.high
         # One batched forward of the actor and both critics per step (see StackedMLP), refreshed each epoch.
         self.stack = StackedMLP([agent.actor.net, agent.reward_critic.net, agent.cost_critic.net])
+        # Gaussian actors: the per-step forward in numpy with the epoch's noise drawn up front (docs/speed.md)
+        self.fast = NumpyPolicy(agent) if fast and NumpyPolicy.supports(agent) else None
+        self._noise: np.ndarray | None = None
         envs.action_space.seed(seed)
         self.obs, _ = envs.reset(seed=seed)
         self._ep_ret = np.zeros(self.num_envs)
@@ -60,6 +64,9 @@ class Collector:
         """Run ``steps_per_env`` steps in every env (``steps_per_env * num_envs`` samples)."""
         self.stack.pack()
         T, E = steps_per_env, self.num_envs
+        if self.fast is not None:
+            self.fast.refresh()
+            self._noise = torch.randn(T, E, self.fast.act_dim).numpy()
         obs_buf = np.zeros((T, E, *self.obs.shape[1:]), dtype=np.float32)
         act_buf: list[torch.Tensor] = []
         logp_buf = torch.zeros(T, E)
@@ -75,7 +82,10 @@ class Collector:
             exchange.step(self.obs)
             obs_n = self.normalizer.normalize(self.obs)
             obs_buf[t] = obs_n
-            act, logp, v, vc = self._policy_step(torch.from_numpy(obs_n))
+            if self.fast is not None:
+                act, logp, v, vc = (torch.from_numpy(x) for x in self.fast.step(obs_n, self._noise[t]))
+            else:
+                act, logp, v, vc = self._policy_step(torch.from_numpy(obs_n))
             act_buf.append(act)
             logp_buf[t] = logp
             val[t], val_c[t] = v.numpy(), vc.numpy()

@@ -101,3 +101,40 @@ def test_stacked_policy_step_equals_actor_critic_step():
     plain = agent.step(obs)
     for a, b in zip(stacked, plain, strict=True):
         torch.testing.assert_close(a, b)
+
+
+@pytest.mark.parametrize("hidden", [(), (8,), (16, 16)])
+def test_numpy_policy_step_equals_actor_critic(hidden):
+    """Catches the numpy rollout policy drifting from the torch modules (a wrong layer, a missing bias, the
+    log-std or log-prob constant): with the same standard-normal noise it gives the action mu + sigma noise,
+    Independent(Normal)'s log-prob of that action and both critics' values, to float32 rounding."""
+    from cmdp.policies.numpy_policy import NumpyPolicy
+
+    space = gym.spaces.Box(-np.inf, np.inf, (5,), np.float64)
+    agent = make_actor_critic(space, gym.spaces.Box(-1, 1, (3,), np.float32), hidden=hidden)
+    with torch.no_grad():
+        agent.actor.log_std.copy_(torch.tensor([0.3, -0.5, 0.1]))
+        for p in agent.parameters():
+            p.add_(0.1 * torch.randn_like(p))
+    policy = NumpyPolicy(agent)
+    obs = torch.randn(4, 5)
+    noise = torch.randn(4, 3)
+    act, logp, v, vc = policy.step(obs.numpy(), noise.numpy())
+    dist = agent.actor.distribution(obs)
+    expected_act = dist.mean + dist.stddev * noise
+    np.testing.assert_allclose(act, expected_act.detach().numpy(), atol=1e-6)
+    np.testing.assert_allclose(logp, dist.log_prob(torch.from_numpy(act)).detach().numpy(), atol=1e-5)
+    v_ref, vc_ref = agent.values(obs)
+    np.testing.assert_allclose(v, v_ref.numpy(), atol=1e-6)
+    np.testing.assert_allclose(vc, vc_ref.numpy(), atol=1e-6)
+
+
+def test_fast_collect_stores_the_actions_log_probs():
+    """Catches the fast rollout path storing a log-prob of a different action or policy than it took: every
+    stored logp equals the collecting policy's log-prob of the stored action (the PPO ratio starts at 1)."""
+    collector = make_collector(False)
+    assert collector.fast is not None
+    batch = collector.collect(6)
+    dist = collector.agent.actor.distribution_from_params(batch.old_params)
+    np.testing.assert_allclose(batch.logp.numpy(), dist.log_prob(batch.act).numpy(), atol=1e-5)
+    assert float(batch.act.std()) > 0.1  # actions were sampled, not the mean

@@ -1,0 +1,76 @@
+"""The rollout's per-step policy in numpy: the actor's mean and the critics' values for a few rows.
+
+Sampling calls the policy once per vector-env step on ``E`` (often 2) rows, where torch's per-operation
+overhead and the ``Distribution`` objects cost more than the arithmetic. ``NumpyPolicy`` copies the weights of
+a Gaussian actor and its critics into numpy once per epoch (``refresh``, in ``FlatStack``'s layout: one
+matmul for every network's first layer, one batched matmul per later layer) and takes the Gaussian noise for
+the whole epoch as an argument, drawn up front by the caller. ``step`` returns what
+``ActorCritic.step`` returns: ``a = mu + sigma * noise``, ``log pi(a|s)`` summed over action dimensions, and
+the critics' values. Only Gaussian actors with activations numpy has (tanh, relu, elu) take this path.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from cmdp.policies.flatstack import FlatStack
+from cmdp.policies.networks import ActorCritic, GaussianActor
+
+_HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
+
+
+class NumpyPolicy:
+    """Numpy copy of ``agent``'s actor mean and critics (the reward critic, then the cost critic)."""
+
+    def __init__(self, agent: ActorCritic) -> None:
+        if not self.supports(agent):
+            raise ValueError("NumpyPolicy needs a GaussianActor and critics FlatStack can stack")
+        self.agent = agent
+        self.stack = FlatStack([agent.actor.net, agent.reward_critic.net, agent.cost_critic.net])
+        self.act_dim = agent.actor.act_dim
+        self.refresh()
+
+    @staticmethod
+    def supports(agent: ActorCritic) -> bool:
+        return isinstance(agent.actor, GaussianActor) and \
+            FlatStack.supports([agent.actor.net, agent.reward_critic.net, agent.cost_critic.net])
+
+    def refresh(self) -> None:
+        """Copy the agent's current weights (call once per epoch, before sampling)."""
+        self.stack.pack()
+        self.w = [w.detach().numpy().copy() for w in self.stack.w]
+        self.b = [b.detach().numpy().copy() for b in self.stack.b]
+        log_std = self.agent.actor.log_std.detach().numpy().astype(np.float32)
+        self.std = np.exp(log_std)
+        self.logp_const = np.float32(log_std.sum() + self.act_dim * _HALF_LOG_2PI)
+
+    def _act(self, z: np.ndarray) -> np.ndarray:
+        kind = self.stack.activation
+        if kind == "tanh":
+            return np.tanh(z, out=z)
+        if kind == "relu":
+            return np.maximum(z, 0.0, out=z)
+        return np.where(z > 0, z, np.expm1(np.minimum(z, 0.0)))
+
+    def forward(self, obs: np.ndarray) -> np.ndarray:
+        """``obs [E, in] float32 -> [K, E, out]``, as ``FlatStack.forward``."""
+        K, depth, E = self.stack.K, len(self.w), obs.shape[0]
+        if depth == 1:
+            return obs @ self.w[0] + self.b[0]
+        h = self._act(obs @ self.w[0] + self.b[0]).reshape(E, K, -1).transpose(1, 0, 2)
+        for layer in range(1, depth):
+            h = h @ self.w[layer] + self.b[layer]
+            if layer < depth - 1:
+                h = self._act(h)
+        return h
+
+    def step(self, obs: np.ndarray, noise: np.ndarray) -> tuple[np.ndarray, ...]:
+        """(action [E, A], log_prob [E], value [E], cost value [E]) for ``noise [E, A]`` standard normal."""
+        out = self.forward(obs)
+        mean = out[0, :, : self.act_dim]
+        act = (mean + self.std * noise).astype(np.float32)
+        z = (act - mean) / self.std
+        logp = (-0.5 * np.einsum("ij,ij->i", z, z) - self.logp_const).astype(np.float32)
+        return act, logp, out[1, :, 0], out[2, :, 0]
