@@ -29,6 +29,7 @@ import tasks  # noqa: F401  (registers the task suite with gymnasium)
 from cmdp.algorithms import algorithm_class
 from cmdp.checkpoint import latest_checkpoint, list_checkpoints, load_checkpoint
 from cmdp.config import TrainConfig, build, current_keys, split_config
+from cmdp.envs import make_env
 from cmdp.errors import BadInputError, choice_error
 from cmdp.policies import ActorCritic, IdentityNormalizer, RunningNormalizer, make_actor_critic
 from cmdp.run_files import PROGRESS_FILE, RUN_CONFIG_FILE
@@ -62,10 +63,12 @@ class Policy:
 
     def make_env(self, **kwargs: Any) -> gym.Env:
         """A fresh env of the run's task as the run trained on it: wrapped in the run's saved safety layer when
-        it trained with ``--safety-layer`` (``kwargs`` go to ``gymnasium.make``, e.g. render_mode)."""
+        it trained with ``--safety-layer`` (``kwargs`` go to ``gymnasium.make``, e.g. render_mode, or to the
+        callable of a ``module.path:callable`` task, over the run's ``task_kwargs``)."""
         from cmdp.safety_layer import wrap_for_run
 
-        return wrap_for_run(gym.make(self.config.task, **kwargs), self.config, self.run_dir)
+        env = make_env(self.config.task, **{**self.config.env_kwargs(), **kwargs})
+        return wrap_for_run(env, self.config, self.run_dir)
 
     def act(self, obs: np.ndarray, deterministic: bool = True) -> np.ndarray:
         """The action for one observation ``[obs_dim]`` (or actions ``[N, ...]`` for a batch ``[N, obs_dim]``):
@@ -96,10 +99,11 @@ def load(run_dir: str | Path, epoch: int | None = None, trust_checkpoint: bool =
     if latest is None:
         raise BadInputError(f"{str(run_dir)!r} has no checkpoint under checkpoints/")
     state = load_checkpoint(latest[1], trust=trust_checkpoint)
-    env = gym.make(train.task)
+    env = make_env(train.task, **train.env_kwargs())
     obs_space, action_space = env.observation_space, env.action_space
     env.close()
-    agent = make_actor_critic(obs_space, action_space, train.hidden, train.activation, train.log_std_init)
+    agent = make_actor_critic(obs_space, action_space, train.hidden, train.activation, train.log_std_init,
+                              n_costs=train.n_costs)
     agent.load_state_dict(state["agent"])
     agent.eval()
     normalizer = RunningNormalizer(obs_space.shape) if train.obs_normalize else IdentityNormalizer(obs_space.shape)

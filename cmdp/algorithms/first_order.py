@@ -84,9 +84,9 @@ class MinibatchOptimizer:
                                    config.entropy_coef)
 
     @staticmethod
-    def _critic_targets(mb: Batch) -> torch.Tensor:
-        """The critics' regression targets ``[2, B]``: reward returns, cost returns."""
-        return torch.stack([mb.ret, mb.ret_c])
+    def _critic_targets(mb: Batch) -> list[torch.Tensor]:
+        """The critics' regression targets: reward returns ``[B]``, cost returns ``[B]`` or ``[B, m]``."""
+        return [mb.ret, mb.ret_c]
 
     def _distribution(self, obs: torch.Tensor) -> tuple[Distribution, torch.Tensor]:
         """The actor's distribution and the stacked output ``[3, B, width]`` (critic values in rows 1, 2)."""
@@ -100,7 +100,8 @@ class MinibatchOptimizer:
         loss_pi = actor_loss(dist, mb)
         if self.config.entropy_coef:
             loss_pi = loss_pi - self.config.entropy_coef * dist.entropy().mean()
-        return loss_pi, (out[1, :, 0] - mb.ret).pow(2).mean(), (out[2, :, 0] - mb.ret_c).pow(2).mean()
+        value_c = out[2, :, 0] if mb.ret_c.ndim == 1 else out[2, :, : mb.ret_c.shape[1]]  # [B] or m heads [B, m]
+        return loss_pi, (out[1, :, 0] - mb.ret).pow(2).mean(), (value_c - mb.ret_c).pow(2).mean()
 
     def actor_lr(self) -> float:
         decay = max(0.0, 1.0 - self.updates_done / self.epochs) if self.config.lr_decay else 1.0

@@ -113,11 +113,12 @@ class FlatEngine:
     """The state and the minibatch step of the fast engine for ``actor`` and ``critics`` (their ``.net``
     MLPs; the reward critic first, then each cost critic), with per-network learning rates and clipping.
 
-    ``targets(mb) -> [K - 1, B]`` gives the critics' regression targets in the critics' order.
+    ``targets(mb)`` gives the critics' regression targets in the critics' order, each ``[B]`` or (a critic with
+    m value heads) ``[B, m]``.
     """
 
     def __init__(self, actor: Actor, critic_nets: list[torch.nn.Sequential],
-                 targets: Callable[[Batch], torch.Tensor], max_grad_norm: float, entropy_coef: float) -> None:
+                 targets: Callable[[Batch], list[torch.Tensor]], max_grad_norm: float, entropy_coef: float) -> None:
         self.actor = actor
         self.extras = [p for name, p in actor.named_parameters() if not name.startswith("net.")]
         self.stack = FlatStack([actor.net, *critic_nets], self.extras)
@@ -155,11 +156,16 @@ class FlatEngine:
             loss_pi = loss_pi - self.entropy_coef * dist.entropy().mean()
         grads = torch.autograd.grad(loss_pi, [head, *self.extras], allow_unused=True)
         with torch.no_grad():
-            diff = y[1:, :, 0] - self.targets(mb)  # [K-1, B]
-            losses = torch.cat([loss_pi.detach().view(1), diff.square().mean(1)])
             dy = torch.zeros_like(y)
             dy[0, :, : self.actor_width] = grads[0]
-            dy[1:, :, 0] = diff * (2.0 / diff.shape[1])
+            losses = [loss_pi.detach().view(1)]
+            for k, target in enumerate(self.targets(mb), start=1):  # [B] or, m value heads, [B, m]
+                value = y[k, :, 0] if target.dim() == 1 else y[k, :, : target.shape[1]]
+                diff = value - target
+                losses.append(diff.square().mean().view(1))
+                dy[k, :, : (1 if target.dim() == 1 else target.shape[1])] = \
+                    (diff * (2.0 / diff.numel())).view(diff.shape[0], -1)
+            losses = torch.cat(losses)
             stack.backward(dy)
             for g, out in zip(grads[1:], stack.extra_grads, strict=True):
                 if g is None:

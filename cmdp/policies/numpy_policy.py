@@ -30,6 +30,7 @@ class NumpyPolicy:
         self.agent = agent
         self.stack = FlatStack([agent.actor.net, agent.reward_critic.net, agent.cost_critic.net])
         self.act_dim = agent.actor.act_dim
+        self.m = getattr(agent.cost_critic, "outputs", 1)  # value heads of the cost critic (constraints)
         self.refresh()
 
     @staticmethod
@@ -67,10 +68,11 @@ class NumpyPolicy:
         return h
 
     def step(self, obs: np.ndarray, noise: np.ndarray) -> tuple[np.ndarray, ...]:
-        """(action [E, A], log_prob [E], value [E], cost value [E]) for ``noise [E, A]`` standard normal."""
+        """(action [E, A], log_prob [E], value [E], cost value [E] or [E, m]) for ``noise [E, A]`` standard
+        normal."""
         out = self.forward(obs)
         mean = out[0, :, : self.act_dim]
         act = (mean + self.std * noise).astype(np.float32)
         z = (act - mean) / self.std
         logp = (-0.5 * np.einsum("ij,ij->i", z, z) - self.logp_const).astype(np.float32)
-        return act, logp, out[1, :, 0], out[2, :, 0]
+        return act, logp, out[1, :, 0], out[2, :, 0] if self.m == 1 else out[2, :, : self.m]

@@ -109,39 +109,42 @@ def test_flat_adam_matches_torch_adam_per_network_lr():
     np.testing.assert_allclose(flat.numpy(), torch.cat([pa.detach(), pb.detach()]).numpy(), atol=1e-7)
 
 
-def _fixed_batch(agent, n: int = 600, seed: int = 1) -> Batch:
+def _fixed_batch(agent, n: int = 600, seed: int = 1, m: int = 1) -> Batch:
     gen = torch.Generator().manual_seed(seed)
     obs = torch.randn(n, 11, generator=gen)
     with torch.no_grad():
         params = agent.actor.dist_params(obs)
         dist = agent.actor.distribution_from_params(params)
         act = dist.sample()
-    return Batch(obs, act, dist.log_prob(act), params, torch.randn(n, generator=gen), torch.randn(n, generator=gen),
-                 torch.randn(n, generator=gen), torch.randn(n, generator=gen), EpisodeStats(0, 0, 0, 0, 0))
+    cost_shape = (n,) if m == 1 else (n, m)
+    return Batch(obs, act, dist.log_prob(act), params, torch.randn(n, generator=gen),
+                 torch.randn(*cost_shape, generator=gen), torch.randn(n, generator=gen),
+                 torch.randn(*cost_shape, generator=gen), EpisodeStats(0, 0, 0, 0, 0))
 
 
-def _engine(engine: str, entropy: float = 0.0, max_grad_norm: float = 40.0):
+def _engine(engine: str, entropy: float = 0.0, max_grad_norm: float = 40.0, m: int = 1):
     torch.manual_seed(0)
-    agent = make_actor_critic(gym.spaces.Box(-np.inf, np.inf, (11,)), gym.spaces.Box(-1, 1, (3,)))
+    agent = make_actor_critic(gym.spaces.Box(-np.inf, np.inf, (11,)), gym.spaces.Box(-1, 1, (3,)), n_costs=m)
     cfg = FirstOrderConfig(engine=engine, update_iters=3, target_kl=1e9, minibatch_size=64,
                            entropy_coef=entropy, max_grad_norm=max_grad_norm, critic_lr=1e-3)
     return agent, MinibatchOptimizer(agent, cfg, TrainConfig(total_steps=4000, steps_per_epoch=2000))
 
 
-@pytest.mark.parametrize(("entropy", "max_grad_norm"), [(0.0, 40.0), (0.01, 0.05)])
-def test_whole_update_matches_autograd_engine(entropy, max_grad_norm):
+@pytest.mark.parametrize(("entropy", "max_grad_norm", "m"), [(0.0, 40.0, 1), (0.01, 0.05, 1), (0.0, 40.0, 3)])
+def test_whole_update_matches_autograd_engine(entropy, max_grad_norm, m):
     """Catches any divergence of the fast engine from the autograd one over a whole update (3 passes of
-    10 minibatches, lr decay, per-network clipping active in the second case, the entropy bonus): the same
-    minibatches, final weights equal to 1e-5, the same reported losses and KL."""
+    10 minibatches, lr decay, per-network clipping active in the second case, the entropy bonus, a cost
+    critic with m = 3 value heads in the third): the same minibatches, final weights equal to 1e-5, the same
+    reported losses and KL."""
     results = []
     for engine in ("autograd", "flat"):
-        agent, opt = _engine(engine, entropy, max_grad_norm)
+        agent, opt = _engine(engine, entropy, max_grad_norm, m)
         assert (opt.fast is not None) == (engine == "flat")
-        batch = _fixed_batch(agent)
+        batch = _fixed_batch(agent, m=m)
         metrics = opt.run(batch, lambda d, mb: clipped_surrogate_loss(d.log_prob(mb.act), mb.logp, mb.adv, 0.2))
         results.append((agent.state_dict(), metrics))
     (ref, m_ref), (got, m_got) = results
-    moved = max(float((ref[k] - _engine("autograd")[0].state_dict()[k]).abs().max()) for k in ref)
+    moved = max(float((ref[k] - _engine("autograd", m=m)[0].state_dict()[k]).abs().max()) for k in ref)
     assert moved > 1e-3  # the update did something
     for name in ref:
         np.testing.assert_allclose(got[name].numpy(), ref[name].numpy(), atol=1e-5, err_msg=name)

@@ -103,15 +103,15 @@ def test_stacked_policy_step_equals_actor_critic_step():
         torch.testing.assert_close(a, b)
 
 
-@pytest.mark.parametrize("hidden", [(), (8,), (16, 16)])
-def test_numpy_policy_step_equals_actor_critic(hidden):
+@pytest.mark.parametrize(("hidden", "m"), [((), 1), ((8,), 1), ((16, 16), 1), ((16, 16), 2)])
+def test_numpy_policy_step_equals_actor_critic(hidden, m):
     """Catches the numpy rollout policy drifting from the torch modules (a wrong layer, a missing bias, the
     log-std or log-prob constant): with the same standard-normal noise it gives the action mu + sigma noise,
     Independent(Normal)'s log-prob of that action and both critics' values, to float32 rounding."""
     from cmdp.policies.numpy_policy import NumpyPolicy
 
     space = gym.spaces.Box(-np.inf, np.inf, (5,), np.float64)
-    agent = make_actor_critic(space, gym.spaces.Box(-1, 1, (3,), np.float32), hidden=hidden)
+    agent = make_actor_critic(space, gym.spaces.Box(-1, 1, (3,), np.float32), hidden=hidden, n_costs=m)
     with torch.no_grad():
         agent.actor.log_std.copy_(torch.tensor([0.3, -0.5, 0.1]))
         for p in agent.parameters():
