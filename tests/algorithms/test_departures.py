@@ -9,7 +9,7 @@ import math
 
 import pytest
 import torch
-from _batches import box_batch
+from _fixed_batches import box_batch
 
 from cmdp.algorithms import algorithm_class
 from cmdp.algorithms.ppo_lag import PPOLagConfig, reward_clipped_lagrangian_loss

@@ -10,7 +10,7 @@ import math
 
 import pytest
 import torch
-from _batches import box_batch
+from _fixed_batches import box_batch
 
 from cmdp.algorithms import algorithm_class
 from cmdp.algorithms.base import clipped_surrogate_loss
@@ -101,7 +101,11 @@ def test_kl_early_stop_ends_after_the_first_pass_whose_kl_exceeds_the_target():
 
 
 def adam_steps(learner: MinibatchOptimizer) -> int:
-    steps = {int(s["step"]) for s in learner.state_dict()["optimizer"]["state"].values()}
+    """Adam's step count, from either engine's optimiser state (the flat engine keeps one counter)."""
+    saved = learner.state_dict()["optimizer"]
+    if saved.get("engine") == "flat":
+        return int(saved["adam"]["steps"])
+    steps = {int(s["step"]) for s in saved["state"].values()}
     assert len(steps) == 1
     return steps.pop()
 

@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 import torch
-from _batches import box_batch
+from _fixed_batches import box_batch
 
 from cmdp.algorithms import algorithm_class
 from cmdp.config import TrainConfig, build

@@ -10,7 +10,7 @@ import copy
 
 import pytest
 import torch
-from _batches import box_batch
+from _fixed_batches import box_batch
 
 from cmdp.algorithms import ALGORITHMS, algorithm_class
 from cmdp.config import TrainConfig, build
@@ -38,13 +38,16 @@ def surrogates_after(algo: str, cost_limit: float, settings: dict) -> tuple[floa
     return reward, cost
 
 
-@pytest.mark.parametrize("algo", list(ALGORITHMS))
+SINGLE_AGENT = [name for name in ALGORITHMS if not algorithm_class(name).multi_agent]  # multi-agent: tests/multi_agent
+
+
+@pytest.mark.parametrize("algo", SINGLE_AGENT)
 def test_update_raises_the_reward_surrogate_when_the_constraint_is_slack(algo):
     reward, _ = surrogates_after(algo, cost_limit=1e6, settings={})
     assert reward > 1e-3, reward
 
 
-@pytest.mark.parametrize("algo", [name for name in ALGORITHMS if name in COST_IN_CHARGE])
+@pytest.mark.parametrize("algo", [name for name in SINGLE_AGENT if name in COST_IN_CHARGE])
 def test_update_lowers_the_cost_surrogate_when_the_constraint_is_violated(algo):
     _, cost = surrogates_after(algo, cost_limit=0.0, settings=COST_IN_CHARGE[algo])
     assert cost < -1e-3, cost
