@@ -166,6 +166,18 @@ class TrainConfig:
                  "a finite number >= 0")
         if self.safety_backend not in _action_backends():
             raise choice_error("safety layer backend", self.safety_backend, list(_action_backends()))
+        if not self.safety_layer:  # a safety setting without the layer would be silently ignored
+            def plain(v: Any) -> Any:
+                return tuple(v) if isinstance(v, list) else v
+
+            def default(f: dataclasses.Field) -> Any:
+                return f.default_factory() if f.default is dataclasses.MISSING else f.default  # type: ignore[misc]
+            changed = [f.name for f in dataclasses.fields(self) if f.name.startswith("safety_")
+                       and f.name != "safety_layer" and plain(getattr(self, f.name)) != plain(default(f))]
+            if changed:
+                flags = ", ".join("--" + name.replace("_", "-") for name in changed)
+                raise BadInputError(f"bad settings {flags}: they configure the safety layer, which is off; "
+                                    "valid: add --safety-layer, or leave them out")
         from cmdp.policies.networks import ACTIVATIONS
 
         if self.activation not in ACTIVATIONS:

@@ -48,6 +48,16 @@ def test_bad_safety_settings_exit_with_code_2(capsys):
     assert "safety_margin" in capsys.readouterr().err
 
 
+def test_safety_settings_without_the_layer_are_refused(capsys, tmp_path):
+    """Catches a setting that is silently ignored: --safety-margin without --safety-layer would train an
+    unprotected policy while the user believes the layer is on. The defaults alone pass validation."""
+    assert main(["train", "--task", "SafetyBall1D-v0", "--safety-margin", "0.05", "--total-steps", "400",
+                 "--steps-per-epoch", "400", "--out", str(tmp_path / "run"), "--no-progress-bar",
+                 "--no-tensorboard"]) == 2
+    err = capsys.readouterr().err
+    assert "--safety-margin" in err and "--safety-layer" in err
+
+
 def test_safety_layer_pretrains_on_a_user_task_with_its_kwargs(tmp_path):
     """Catches pre-training that builds the env by gymnasium id alone: a ``module:callable`` task would not
     resolve, and ``--task-kwargs`` (here 3 dimensions: 6 constraints instead of the default 2) would be lost."""
