@@ -28,7 +28,10 @@ is again a projection of the same form, min 1/2 |z + N'h|^2 s.t. -N z <= 0, whic
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
+import scipy.sparse as sp
 
 _TINY = 1e-300
 # A row counts as violated when G_i x - h_i > VIOLATION_RTOL * (|G_i| (|x| + |mu|) + |h_i|).
@@ -180,3 +183,24 @@ def project_exact(
         x[rows], nu[rows], relax[rows] = x2, nu2, p
         converged[rows] = conv2 & ~still
     return x, nu, relax, infeasible, converged
+
+
+def least_violation_projection(
+    mu: np.ndarray, G: np.ndarray, h: np.ndarray,
+    action_qp: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, bool, bool, str]],
+    slack_qp: Callable[[sp.csc_matrix, sp.csc_matrix], np.ndarray],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, bool, str]:
+    """One env of the action projection for a QP/conic backend: ``action_qp(bound)`` projects ``mu`` onto
+    {G a <= bound} and returns (x, nu, ok, infeasible, status); when {G a <= h} is empty, ``slack_qp(P, A)``
+    returns the a-part of min 1/2 |t|^2 s.t. G a - t <= h over (a, t) (P, A given in (a, t) order), p* is its
+    violation and the answer is the projection onto {G a <= h + p*} (``relaxed_bound``).
+    Returns (x [k], nu [M], p* [M], infeasible, ok, status)."""
+    M, k = G.shape
+    x, nu, ok, infeasible, status = action_qp(h)
+    if not infeasible:
+        return x, nu, np.zeros(M), False, ok, status
+    P = sp.block_diag([sp.csc_matrix((k, k)), sp.identity(M)], format="csc")
+    A = sp.hstack([sp.csc_matrix(G), -sp.identity(M)], format="csc")
+    p = np.maximum(G @ slack_qp(P, A) - h, 0.0)
+    x, nu, ok, still, relaxed = action_qp(relaxed_bound(G, h, mu, p))
+    return x, nu, p, True, ok and not still, f"{status}; least violation: {relaxed}"

@@ -14,7 +14,7 @@ import clarabel
 import numpy as np
 import scipy.sparse as sp
 
-from cmdp.solvers.active_set import relaxed_bound
+from cmdp.solvers.active_set import least_violation_projection
 from cmdp.solvers.reduction import Metric, ProjectionCoords, TrustRegionCoords
 from cmdp.solvers.registry import Backend, Primitive, register_backend
 
@@ -88,16 +88,11 @@ class ClarabelBackend(Backend):
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, bool, str]:
         """One env of the action projection; an empty set gets the least-violation point: p* from
         min 1/2 |t|^2 s.t. G a - t <= h over (a, t), then the projection onto {G a <= h + p*}."""
-        M, k = G.shape
-        x, nu, ok, infeasible, status = _action_qp(mu, G, h, options)
-        if not infeasible:
-            return x, nu, np.zeros(M), False, ok, status
-        P = sp.block_diag([sp.csc_matrix((k, k)), sp.identity(M)], format="csc")
-        A = sp.hstack([sp.csc_matrix(G), -sp.identity(M)], format="csc")
-        sol, _ = _run(P, np.zeros(k + M), A, h, [clarabel.NonnegativeConeT(M)], options)
-        p = np.maximum(G @ np.asarray(sol.x[:k], float) - h, 0.0)
-        x, nu, ok, still, relaxed = _action_qp(mu, G, relaxed_bound(G, h, mu, p), options)
-        return x, nu, p, True, ok and not still, f"{status}; least violation: {relaxed}"
+        def slack(P: sp.csc_matrix, A: sp.csc_matrix) -> np.ndarray:
+            sol, _ = _run(P, np.zeros(P.shape[0]), A, h, [clarabel.NonnegativeConeT(G.shape[0])], options)
+            return np.asarray(sol.x[:G.shape[1]], float)
+
+        return least_violation_projection(mu, G, h, lambda bound: _action_qp(mu, G, bound, options), slack)
 
     def trust_region_lp(self, coords: TrustRegionCoords, **options: object) -> Primitive:
         B, c, k, m = coords.B, coords.c, coords.g.size, coords.c.size

@@ -14,7 +14,7 @@ import osqp
 import scipy.sparse as sp
 
 from cmdp.solvers._quiet import quiet_stdout
-from cmdp.solvers.active_set import relaxed_bound
+from cmdp.solvers.active_set import least_violation_projection
 from cmdp.solvers.reduction import ProjectionCoords
 from cmdp.solvers.registry import Backend, Primitive, register_backend
 
@@ -43,17 +43,11 @@ class OSQPBackend(Backend):
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, bool, str]:
         """One env of the action projection; an empty set gets the least-violation point: p* from
         min 1/2 |t|^2 s.t. G a - t <= h over (a, t), then the projection onto {G a <= h + p*}."""
-        M, k = G.shape
-        x, nu, ok, infeasible, status = _action_qp(mu, G, h, options)
-        if not infeasible:
-            return x, nu, np.zeros(M), False, ok, status
-        P = sp.block_diag([sp.csc_matrix((k, k)), sp.identity(M)], format="csc")
-        A = sp.hstack([sp.csc_matrix(G), -sp.identity(M)], format="csc")
-        sol = _osqp(P, np.zeros(k + M), A, np.full(M, -np.inf), h, options)
-        a = np.asarray(sol.x[:k], float)
-        p = np.maximum(G @ a - h, 0.0)
-        x, nu, ok, still, relaxed = _action_qp(mu, G, relaxed_bound(G, h, mu, p), options)
-        return x, nu, p, True, ok and not still, f"{status}; least violation: {relaxed}"
+        def slack(P: sp.csc_matrix, A: sp.csc_matrix) -> np.ndarray:
+            sol = _osqp(P, np.zeros(P.shape[0]), A, np.full(G.shape[0], -np.inf), h, options)
+            return np.asarray(sol.x[:G.shape[1]], float)
+
+        return least_violation_projection(mu, G, h, lambda bound: _action_qp(mu, G, bound, options), slack)
 
     def projection(self, coords: ProjectionCoords, **options: object) -> Primitive:
         k, m = coords.y0.size, coords.c.size
