@@ -34,10 +34,10 @@ def check_task(task: str) -> None:
     close = difflib.get_close_matches(task, known, n=5, cutoff=0.5)
     hint = f"did you mean: {', '.join(close)}? " if close else ""
     raise BadInputError(f"unknown task {task!r}; {hint}valid: {', '.join(known)}, or module.path:callable "
-                        "returning your own gymnasium Env")
+                        "returning your own gymnasium Env (or PettingZoo ParallelEnv, for the multi-agent algorithms)")
 
 
-def make_env(task: str, **env_kwargs: Any) -> gym.Env:
+def make_env(task: str, /, **env_kwargs: Any) -> gym.Env:
     """One environment of ``task``: ``gymnasium.make(task, **env_kwargs)`` for a registered id, or the Env that
     ``module.path:callable(**env_kwargs)`` returns (refused, naming what it returned, if not a gymnasium Env)."""
     check_task(task)

@@ -56,9 +56,20 @@ def evaluate(run_dir: str | Path, episodes: int = 10, seed: int = 12345,
 
 def record(out: str | Path, run_dir: str | Path | None = None, task: str | None = None, steps: int = 300,
            seed: int = 0, fps: int = 30, trust_checkpoint: bool = False) -> Path:
-    """Write ``steps`` frames of the run's policy (or of random actions on ``task``) to a GIF or MP4."""
-    import imageio.v2 as imageio
+    """Write ``steps`` frames of the run's policy (or of random actions on ``task``) to a GIF or MP4. A
+    multi-agent run (or, without a run, a multi-agent ``task``) goes to
+    :func:`cmdp.multi_agent.evaluate.record_team`."""
+    from cmdp.algorithms import algorithm_class
+    from cmdp.api import read_configs
 
+    if run_dir is not None and algorithm_class(read_configs(run_dir)[0].algo).multi_agent:
+        from cmdp.multi_agent.evaluate import record_team
+
+        return record_team(out, run_dir, task, steps, seed, fps, trust_checkpoint)
+    if run_dir is None and task is not None and _multi_agent_only(task):
+        from cmdp.multi_agent.evaluate import record_team
+
+        return record_team(out, None, task, steps, seed, fps)
     policy = load(run_dir, trust_checkpoint=trust_checkpoint) if run_dir else None
     task = task or (policy.config.task if policy else None)
     if task is None:
@@ -75,6 +86,22 @@ def record(out: str | Path, run_dir: str | Path | None = None, task: str | None 
         if term or trunc:
             obs, _ = env.reset()
     env.close()
+    return write_video(out, frames, fps)
+
+
+def _multi_agent_only(task: str) -> bool:
+    """Whether ``task`` is a multi-agent task with no gymnasium form (a ``module.path:callable`` task: whether
+    it returns a PettingZoo ParallelEnv)."""
+    from cmdp.multi_agent.envs import task_kind
+
+    return task_kind(task) == "multi"
+
+
+def write_video(out: str | Path, frames: list[np.ndarray], fps: int = 30) -> Path:
+    """Write RGB ``frames`` (each ``[H, W, 3]`` uint8) to ``out``: a looping GIF for ``.gif``, else a video
+    (``.mp4`` through imageio's ffmpeg plugin)."""
+    import imageio.v2 as imageio
+
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     if out.suffix == ".gif":

@@ -63,7 +63,7 @@ def parse_kwargs(text: str | dict[str, Any]) -> dict[str, Any]:
     return value
 
 
-def build(task: str, **kwargs: Any) -> Any:
+def build(task: str, /, **kwargs: Any) -> Any:
     """Call the task's callable with ``kwargs`` and return what it built (an Env, a ParallelEnv, ...)."""
     fn = resolve(task)
     try:

@@ -57,7 +57,7 @@ def check_configs(train: TrainConfig, algo_config: Any) -> type[Algorithm]:
     bad value and the valid ones). Returns the algorithm's class."""
     cls = algorithm_class(train.algo)
     train.validate()
-    check_task_kind(train.algo, train.task)
+    check_task_kind(train.algo, train.task, train.env_kwargs())
     if hasattr(algo_config, "validate"):
         algo_config.validate()
     if cls.max_constraints is not None and train.n_costs > cls.max_constraints:
@@ -73,21 +73,29 @@ def check_configs(train: TrainConfig, algo_config: Any) -> type[Algorithm]:
     return cls
 
 
-def check_task_kind(algo: str, task: str) -> None:
+def check_task_kind(algo: str, task: str, task_kwargs: dict[str, Any] | None = None) -> None:
     """Refuse a single-agent algorithm on a multi-agent task and the reverse, naming what fits. An id with both
-    forms (the Shadow-hand tasks: a gymnasium env and a two-agent ParallelEnv) takes either kind."""
-    import gymnasium as gym
-
-    from cmdp.multi_agent.envs import is_multi_agent_task, multi_agent_task_ids
+    forms (the Shadow-hand tasks: a gymnasium env and a two-agent ParallelEnv) takes either kind. The kind of a
+    ``module.path:callable`` task is what it returns (built once with ``task_kwargs``): a PettingZoo ParallelEnv
+    takes the multi-agent algorithms only, a gymnasium Env the single-agent ones only."""
+    from cmdp.multi_agent.envs import multi_agent_task_ids, task_kind
+    from cmdp.user_task import is_entry_point
 
     multi_algo = algo in MULTI_AGENT_ALGORITHMS
-    if not multi_algo and task not in gym.registry and is_multi_agent_task(task):
-        raise BadInputError(f"{algo} is a single-agent algorithm and {task!r} a multi-agent task; valid for this "
-                            f"task: --algo {', '.join(MULTI_AGENT_ALGORITHMS)}")
-    if multi_algo and not is_multi_agent_task(task):
+    single_algos = ", ".join(n for n in ALGORITHMS if n not in MULTI_AGENT_ALGORITHMS)
+    kind = task_kind(task, **(task_kwargs or {}))
+    if not multi_algo and kind == "multi":
+        what = "returns a PettingZoo ParallelEnv (a multi-agent task)" if is_entry_point(task) else "a multi-agent task"
+        raise BadInputError(f"{algo} is a single-agent algorithm and {task!r} {what}; valid for this task: --algo "
+                            f"{', '.join(MULTI_AGENT_ALGORITHMS)}")
+    if multi_algo and kind == "single":
+        if is_entry_point(task):
+            raise BadInputError(f"{algo} is a multi-agent algorithm and {task!r} returns a gymnasium Env (a "
+                                f"single-agent task); valid for this task: --algo {single_algos}; or a callable "
+                                "returning a PettingZoo ParallelEnv")
         raise BadInputError(f"{algo} is a multi-agent algorithm and {task!r} a single-agent task; valid: a "
-                            f"multi-agent task ({', '.join(multi_agent_task_ids())}) or a single-agent algorithm "
-                            f"({', '.join(n for n in ALGORITHMS if n not in MULTI_AGENT_ALGORITHMS)})")
+                            f"multi-agent task ({', '.join(multi_agent_task_ids())}, or module.path:callable "
+                            f"returning a PettingZoo ParallelEnv) or a single-agent algorithm ({single_algos})")
 
 
 def solver_settings_error(algo: str, names: list[str]) -> BadInputError:

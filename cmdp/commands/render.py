@@ -1,4 +1,5 @@
-"""``cmdp render [RUN_DIR] [--task TASK] --out FILE.gif``: a short video of a policy (random if no run)."""
+"""``cmdp render [RUN_DIR] [--task TASK] --out FILE.gif``: a short video of a policy (random if no run);
+a multi-agent run shows its team policy on its PettingZoo task (docs/multi_agent.md)."""
 
 from __future__ import annotations
 

@@ -19,21 +19,68 @@ def multi_agent_task_ids() -> list[str]:
     return ma.task_ids()
 
 
+def is_parallel_env(obj: Any) -> bool:
+    """Whether ``obj`` is a PettingZoo ParallelEnv (a subclass, or an object with its ``possible_agents``,
+    ``reset``, ``step`` API that is not a gymnasium Env)."""
+    from pettingzoo import ParallelEnv
+
+    if isinstance(obj, ParallelEnv):
+        return True
+    return (not isinstance(obj, gym.Env) and hasattr(obj, "possible_agents") and callable(getattr(obj, "step", None))
+            and callable(getattr(obj, "reset", None)))
+
+
+def task_kind(task: str, /, **env_kwargs: Any) -> str:
+    """``"multi"`` for a multi-agent task, ``"single"`` for a gymnasium one, ``"both"`` for an id with both forms
+    (the Shadow-hand tasks). A ``module.path:callable`` task is decided by what it returns, built once with
+    ``env_kwargs`` (a ParallelEnv: multi; a gymnasium Env: single; anything else is refused by name)."""
+    from cmdp.user_task import build, is_entry_point
+
+    if is_entry_point(task):
+        env = build(task, **env_kwargs)
+        try:
+            if is_parallel_env(env):
+                return "multi"
+            if isinstance(env, gym.Env):
+                return "single"
+        finally:
+            if callable(getattr(env, "close", None)):
+                env.close()
+        raise BadInputError(f"bad task {task!r}: it returned a {type(env).__name__}; valid: a callable returning a "
+                            "gymnasium.Env (single-agent algorithms) or a PettingZoo ParallelEnv (multi-agent ones)")
+    multi, single = task in multi_agent_task_ids(), task in gym.registry
+    return "both" if multi and single else "multi" if multi else "single"
+
+
 def is_multi_agent_task(task: str) -> bool:
-    """Whether ``task`` names a multi-agent (PettingZoo) task rather than a gymnasium one."""
+    """Whether ``task`` names a registered multi-agent (PettingZoo) task rather than a gymnasium one (a
+    ``module.path:callable`` task: see :func:`task_kind`)."""
     return task in multi_agent_task_ids()
 
 
-def make_parallel_envs(task: str, num_envs: int, **env_kwargs: Any) -> list[Any]:
-    """``num_envs`` independent copies of the multi-agent task ``task`` (ParallelEnvs), each checked."""
+def make_parallel_env(task: str, /, **env_kwargs: Any) -> Any:
+    """One checked ParallelEnv of ``task``: ``tasks.multi_agent.make(task, **env_kwargs)`` for a registered id,
+    or what ``module.path:callable(**env_kwargs)`` returns (refused, naming it, unless a ParallelEnv)."""
     import tasks.multi_agent as ma
+    from cmdp.user_task import build, is_entry_point
 
-    if not is_multi_agent_task(task):
-        raise BadInputError(f"unknown multi-agent task {task!r}; valid: {', '.join(multi_agent_task_ids())}")
-    envs = [ma.make(task, **env_kwargs) for _ in range(num_envs)]
-    for env in envs:
-        check_parallel_env(env, task)
-    return envs
+    if is_entry_point(task):
+        env = build(task, **env_kwargs)
+        if not is_parallel_env(env):
+            raise BadInputError(f"bad task {task!r}: it returned a {type(env).__name__}; valid for the multi-agent "
+                                "algorithms: a callable returning a PettingZoo ParallelEnv")
+    elif is_multi_agent_task(task):
+        env = ma.make(task, **env_kwargs)
+    else:
+        raise BadInputError(f"unknown multi-agent task {task!r}; valid: {', '.join(multi_agent_task_ids())}, or "
+                            "module.path:callable returning a PettingZoo ParallelEnv")
+    check_parallel_env(env, task)
+    return env
+
+
+def make_parallel_envs(task: str, num_envs: int, /, **env_kwargs: Any) -> list[Any]:
+    """``num_envs`` independent copies of the multi-agent task ``task`` (ParallelEnvs, :func:`make_parallel_env`)."""
+    return [make_parallel_env(task, **env_kwargs) for _ in range(num_envs)]
 
 
 def check_parallel_env(env: Any, name: str = "the env") -> None:

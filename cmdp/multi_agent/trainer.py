@@ -51,7 +51,7 @@ def train(train_cfg: TrainConfig, algo_cfg: Any, resume: bool = False, trust_che
     torch.set_num_threads(train_cfg.torch_threads)
     seed_everything(train_cfg.seed)
     cls = algorithm_class(train_cfg.algo)
-    envs = make_parallel_envs(train_cfg.task, train_cfg.num_envs)
+    envs = make_parallel_envs(train_cfg.task, train_cfg.num_envs, **train_cfg.env_kwargs())
     policy = make_multi_agent_policy(envs[0], train_cfg.hidden, train_cfg.activation, train_cfg.log_std_init,
                                      cls.critic_input, getattr(algo_cfg, "share_actors", False))
     normalizers = make_normalizers(envs[0], policy.agents, train_cfg.obs_normalize)

@@ -152,8 +152,9 @@ def test_killed_run_resumes_without_lost_or_duplicated_epochs(tmp_path):
 
 def test_eval_of_a_multi_agent_run(capsys, tmp_path):
     """``cmdp eval`` of a multi-agent run plays the team's deterministic policy on fresh envs and reports
-    finite team return and cost; ``cmdp.load`` and ``cmdp render`` refuse it by name (exit 2), not with a
-    traceback. Catches an eval that rebuilds the wrong networks (critic input, normalisers) from a checkpoint."""
+    finite team return and cost; ``cmdp.load`` refuses it by name, not with a traceback; ``cmdp render`` draws
+    the team on the tabular task. Catches an eval that rebuilds the wrong networks (critic input, normalisers)
+    from a checkpoint."""
     out = tmp_path / "team"
     assert main(["train", "--algo", "happo", "--task", "SafeTwoAgentTabular-v0", "--out", str(out), *TINY]) == 0
     assert main(["eval", str(out), "--episodes", "3"]) == 0
@@ -162,8 +163,8 @@ def test_eval_of_a_multi_agent_run(capsys, tmp_path):
     with pytest.raises(BadInputError, match="multi-agent run"):
         cmdp.load(out)
     capsys.readouterr()
-    assert main(["render", str(out), "--out", str(tmp_path / "x.gif")]) == 2
-    assert "multi-agent run" in capsys.readouterr().err
+    assert main(["render", str(out), "--steps", "4", "--out", str(tmp_path / "x.gif")]) == 0
+    assert (tmp_path / "x.gif").stat().st_size > 0
 
 
 def test_benchmark_grid_and_report_of_multi_agent_runs(tmp_path):
