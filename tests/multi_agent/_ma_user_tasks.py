@@ -26,11 +26,13 @@ def not_an_env():
     return 42
 
 
-class Unrendered(ParallelEnv):
-    """Two agents with a cost every step and no frames: ``render()`` returns None."""
+class TwoAgentStub(ParallelEnv):
+    """Two agents with 2-dim observations and Discrete(2) actions, reward 1 every step, never ending; each step's
+    info is a copy of ``step_info`` (subclasses choose what it carries)."""
 
-    metadata = {"name": "unrendered_v0"}
+    metadata = {"name": "two_agent_stub_v0"}
     possible_agents = ["agent_0", "agent_1"]
+    step_info: dict = {"cost": 0.0}
 
     def __init__(self) -> None:
         self.agents = []
@@ -51,10 +53,16 @@ class Unrendered(ParallelEnv):
     def step(self, actions):
         obs = {a: np.zeros(2, np.float32) for a in self.agents}
         return obs, dict.fromkeys(self.agents, 1.0), dict.fromkeys(self.agents, False), \
-            dict.fromkeys(self.agents, False), {a: {"cost": 0.0} for a in self.agents}
+            dict.fromkeys(self.agents, False), {a: dict(self.step_info) for a in self.agents}
 
     def state(self):
         return np.zeros(4, np.float32)
+
+
+class Unrendered(TwoAgentStub):
+    """Two agents with a cost every step and no frames: ``render()`` returns None."""
+
+    metadata = {"name": "unrendered_v0"}
 
     def render(self):
         return None

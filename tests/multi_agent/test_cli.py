@@ -13,10 +13,8 @@ import subprocess
 import sys
 import time
 
-import numpy as np
 import pytest
-from gymnasium import spaces
-from pettingzoo import ParallelEnv
+from _ma_user_tasks import TwoAgentStub
 
 import cmdp
 import tasks.multi_agent as ma
@@ -84,35 +82,11 @@ def test_mismatched_algorithm_and_task_exit_2_naming_what_fits(capsys, tmp_path)
     assert "valid for CPO" in capsys.readouterr().err
 
 
-class NoCostEnv(ParallelEnv):
+class NoCostEnv(TwoAgentStub):
     """Two agents, a valid team env except that its infos never carry "cost"."""
 
     metadata = {"name": "no_cost_v0"}
-    possible_agents = ["agent_0", "agent_1"]
-
-    def __init__(self) -> None:
-        self.agents = []
-        self._obs = spaces.Box(-1, 1, (2,), np.float32)
-        self._act = spaces.Discrete(2)
-        self.state_space = spaces.Box(-1, 1, (4,), np.float32)
-
-    def observation_space(self, agent):
-        return self._obs
-
-    def action_space(self, agent):
-        return self._act
-
-    def reset(self, seed=None, options=None):
-        self.agents = list(self.possible_agents)
-        return {a: np.zeros(2, np.float32) for a in self.agents}, {a: {} for a in self.agents}
-
-    def step(self, actions):
-        obs = {a: np.zeros(2, np.float32) for a in self.agents}
-        return obs, dict.fromkeys(self.agents, 1.0), dict.fromkeys(self.agents, False), \
-            dict.fromkeys(self.agents, False), {a: {} for a in self.agents}
-
-    def state(self):
-        return np.zeros(4, np.float32)
+    step_info: dict = {}
 
 
 def test_env_without_cost_is_refused(capsys, tmp_path):
