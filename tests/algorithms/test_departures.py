@@ -103,3 +103,19 @@ def test_cpo_recovery_epochs_log_the_violation_left_not_a_multiplier():
         else:
             assert metrics["case"] == "cost-inactive" and metrics["multiplier"] == 0.0
             assert math.isnan(metrics["recovery_violation"])
+
+
+def test_reward_clipped_loss_with_several_multipliers_equals_the_one_constraint_form():
+    """With m constraints Ray et al.'s loss is (L_clip(A) + sum_i lam_i (mean(r A_c_i) - mean(A_c_i))) / (1 +
+    sum_i lam_i): the one-constraint loss at lam = sum_i lam_i on the lam-weighted mean cost advantage. Catches
+    an m-form that divides by the wrong total, drops a column, or weights the columns equally."""
+    from cmdp.algorithms.ppo_lag import reward_clipped_lagrangian_loss
+
+    gen = torch.Generator().manual_seed(5)
+    logp, old = torch.randn(64, generator=gen) * 0.1, torch.randn(64, generator=gen) * 0.1
+    adv, adv_c = torch.randn(64, generator=gen), torch.randn(64, 2, generator=gen)
+    lams = (0.3, 1.7)
+    mixed = (lams[0] * adv_c[:, 0] + lams[1] * adv_c[:, 1]) / sum(lams)
+    expected = reward_clipped_lagrangian_loss(logp, old, adv, mixed, sum(lams), 0.2)
+    assert float(reward_clipped_lagrangian_loss(logp, old, adv, adv_c, lams, 0.2)) == pytest.approx(
+        float(expected), rel=1e-5)  # float32 arithmetic
