@@ -9,8 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from cmdp.algorithms.second_order import Acceptance, ProposedStep, SecondOrderConfig
-from cmdp.algorithms.trpo import natural_gradient_step
+from cmdp.algorithms.second_order import ProposedStep, SecondOrderConfig
+from cmdp.algorithms.trpo import trpo_proposal
 from cmdp.multi_agent.trust_region import SequentialTrustRegion
 from cmdp.surrogates import NaturalDirections, SurrogateData
 
@@ -25,8 +25,4 @@ class HATRPO(SequentialTrustRegion):
     needs_cost_direction = False
 
     def propose(self, data: SurrogateData, directions: NaturalDirections) -> ProposedStep:
-        delta = self.config.target_kl
-        x = natural_gradient_step(data, directions, delta)
-        if x is None:
-            return ProposedStep(None, None, "zero-gradient")
-        return ProposedStep(x, Acceptance(kl_max=delta, reward_gain=True), "unconstrained")
+        return trpo_proposal(data, directions, self.config.target_kl)

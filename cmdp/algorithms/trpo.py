@@ -37,8 +37,13 @@ class TRPO(SecondOrderAlgorithm):
     max_constraints = None  # it ignores the costs: any number are logged
 
     def propose(self, data: SurrogateData, directions: NaturalDirections) -> ProposedStep:
-        delta = self.config.target_kl
-        x = natural_gradient_step(data, directions, delta)
-        if x is None:
-            return ProposedStep(None, None, "zero-gradient")
-        return ProposedStep(x, Acceptance(kl_max=delta, reward_gain=True), "unconstrained")
+        return trpo_proposal(data, directions, self.config.target_kl)
+
+
+def trpo_proposal(data: SurrogateData, directions: NaturalDirections, delta: float) -> ProposedStep:
+    """TRPO's step: the natural gradient scaled to the trust region, accepted when the KL stays within
+    ``delta`` and the reward surrogate improves; shared with HATRPO's per-agent steps."""
+    x = natural_gradient_step(data, directions, delta)
+    if x is None:
+        return ProposedStep(None, None, "zero-gradient")
+    return ProposedStep(x, Acceptance(kl_max=delta, reward_gain=True), "unconstrained")
