@@ -25,20 +25,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-
-from cmdp.algorithms.second_order import (
-    Acceptance,
-    ProposedStep,
-    SecondOrderAlgorithm,
-    SecondOrderConfig,
-    SolveOutcome,
-    check_backends,
-    several_constraint_backends,
-    solve_subproblem,
-)
+from cmdp.algorithms.second_order import SecondOrderConfig, SubproblemAlgorithm
+from cmdp.algorithms.subproblem import ProposedStep, subproblem_proposal
 from cmdp.config import TrainConfig
-from cmdp.policies import ActorCritic
 from cmdp.surrogates import NaturalDirections, SurrogateData, cpo_problem
 
 
@@ -47,15 +36,9 @@ class CPOConfig(SecondOrderConfig):
     pass
 
 
-class CPO(SecondOrderAlgorithm):
+class CPO(SubproblemAlgorithm):
     Config = CPOConfig
-    uses_solver = True
-    max_constraints = None
-
-    def __init__(self, agent: ActorCritic, config: CPOConfig, train: TrainConfig) -> None:
-        train = several_constraint_backends(train, "cpo")
-        check_backends(train, "cpo")
-        super().__init__(agent, config, train)
+    problem_kind = "cpo"
 
     def propose(self, data: SurrogateData, directions: NaturalDirections) -> ProposedStep:
         return cpo_proposal(data, directions, self.config.target_kl, self.train)
@@ -64,24 +47,6 @@ class CPO(SecondOrderAlgorithm):
 def cpo_proposal(data: SurrogateData, directions: NaturalDirections, delta: float,
                  train: TrainConfig) -> ProposedStep:
     """The CPO step of ``data`` (one or m constraints) by ``train.solver`` (fallback and verification as
-    configured) with its line search rule; shared with MACPO's per-agent steps."""
-    c = data.c
-    try:
-        problem = cpo_problem(data, delta, directions)
-    except ValueError as err:  # non-finite data or a CG answer that is not H^-1 of anything
-        return ProposedStep(None, None, "failed", outcome=SolveOutcome(None, "", float("nan"),
-                                                                      f"bad subproblem: {err}", 0.0))
-    outcome = solve_subproblem(problem, train)
-    if outcome.solution is None:
-        return ProposedStep(None, None, "failed", outcome=outcome)
-    solution = outcome.solution
-    if data.m == 1:
-        acceptance = Acceptance(kl_max=delta, cost_rise_max=max(-c, 0.0), reward_gain=c <= 0)
-    else:
-        acceptance = Acceptance(kl_max=delta, cost_rise_max=tuple(max(-ci, 0.0) for ci in c),
-                                reward_gain=bool(np.all(c <= 0)))
-    if solution.case == "infeasible":  # the solver's nu is then the violation left, not a multiplier
-        return ProposedStep(solution.x, acceptance, solution.case, outcome=outcome,
-                            recovery_violation=float(np.sum(solution.nu)))
-    return ProposedStep(solution.x, acceptance, solution.case, multiplier=float(np.sum(solution.nu)),
-                        outcome=outcome)
+    configured), accepted while the mean KL is <= delta; shared with MACPO's per-agent steps."""
+    return subproblem_proposal(data, lambda d: cpo_problem(d, delta, directions), train,
+                               kl_max=lambda solution: delta, recovery_case="infeasible")

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from cmdp.algorithms.second_order import ProposedStep, SecondOrderConfig
+from cmdp.algorithms.second_order import SecondOrderConfig
+from cmdp.algorithms.subproblem import ProposedStep
 from cmdp.algorithms.trpo import trpo_proposal
 from cmdp.multi_agent.trust_region import SequentialTrustRegion
 from cmdp.surrogates import NaturalDirections, SurrogateData

@@ -14,7 +14,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from cmdp.algorithms.cpo import cpo_proposal
-from cmdp.algorithms.second_order import ProposedStep, SecondOrderConfig, check_backends
+from cmdp.algorithms.second_order import SecondOrderConfig
+from cmdp.algorithms.subproblem import ProposedStep, check_backends
 from cmdp.config import TrainConfig, setting
 from cmdp.multi_agent.policy import MultiAgentPolicy
 from cmdp.multi_agent.trust_region import SequentialTrustRegion

@@ -21,21 +21,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-
-from cmdp.algorithms.second_order import (
-    Acceptance,
-    ProposedStep,
-    SecondOrderAlgorithm,
-    SecondOrderConfig,
-    SolveOutcome,
-    check_backends,
-    several_constraint_backends,
-    solve_subproblem,
-)
-from cmdp.config import TrainConfig, setting
+from cmdp.algorithms.second_order import SecondOrderConfig, SubproblemAlgorithm
+from cmdp.algorithms.subproblem import ProposedStep, subproblem_proposal
+from cmdp.config import setting
 from cmdp.errors import choice_error
-from cmdp.policies import ActorCritic
+from cmdp.solvers import Solution
 from cmdp.solvers.problems import PCPO_METRICS
 from cmdp.surrogates import NaturalDirections, SurrogateData, pcpo_problem
 
@@ -51,32 +41,17 @@ class PCPOConfig(SecondOrderConfig):
             raise choice_error("PCPO projection", self.projection, PCPO_METRICS)
 
 
-class PCPO(SecondOrderAlgorithm):
+class PCPO(SubproblemAlgorithm):
     Config = PCPOConfig
-    uses_solver = True
-    max_constraints = None
-
-    def __init__(self, agent: ActorCritic, config: PCPOConfig, train: TrainConfig) -> None:
-        train = several_constraint_backends(train, "pcpo")
-        check_backends(train, "pcpo")
-        super().__init__(agent, config, train)
+    problem_kind = "pcpo"
 
     def propose(self, data: SurrogateData, directions: NaturalDirections) -> ProposedStep:
-        delta, c = self.config.target_kl, data.c
-        try:
-            problem = pcpo_problem(data, delta, self.config.projection, directions)
-        except ValueError as err:  # non-finite data or a CG answer that is not H^-1 of anything
-            return ProposedStep(None, None, "failed", outcome=SolveOutcome(None, "", float("nan"),
-                                                                          f"bad subproblem: {err}", 0.0))
-        outcome = solve_subproblem(problem, self.train)
-        if outcome.solution is None:
-            return ProposedStep(None, None, "failed", outcome=outcome)
-        solution = outcome.solution
-        step_kl = solution.trust_constraint + delta  # 1/2 x'Hx of the projected step
-        if data.m == 1:
-            acceptance = Acceptance(kl_max=max(delta, step_kl), cost_rise_max=max(-c, 0.0), reward_gain=c <= 0)
-        else:
-            acceptance = Acceptance(kl_max=max(delta, step_kl), cost_rise_max=tuple(max(-ci, 0.0) for ci in c),
-                                    reward_gain=bool(np.all(c <= 0)))
-        return ProposedStep(solution.x, acceptance, solution.case, multiplier=float(np.sum(solution.nu)),
-                            outcome=outcome)
+        delta, projection = self.config.target_kl, self.config.projection
+
+        def kl_max(solution: Solution) -> float:
+            """max(delta, 1/2 x'Hx): the projected step's own quadratic KL model (it may leave the reward
+            step's trust region on its way back to the feasible set)."""
+            return max(delta, solution.trust_constraint + delta)
+
+        return subproblem_proposal(data, lambda d: pcpo_problem(d, delta, projection, directions), self.train,
+                                   kl_max=kl_max)

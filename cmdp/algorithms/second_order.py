@@ -1,7 +1,8 @@
-"""The parts TRPO, TRPO-Lagrangian, CPO and PCPO share: settings, critic fitting, the solver call with its
-fallback and verification, and the backtracking line search.
+"""The update pipeline TRPO, TRPO-Lagrangian, CPO and PCPO share: settings, the pipeline itself and critic
+fitting. The line search is :mod:`cmdp.algorithms.line_search`; the proposed step and the solver call with
+its fallback and verification are :mod:`cmdp.algorithms.subproblem`.
 
-One update of a second-order method (each algorithm module fills in the middle):
+One update of a second-order method (each algorithm module fills in the middle, ``propose``):
 
     surrogates (g, b, c, Fisher-vector product)  ->  conjugate gradient (H^-1 g, H^-1 b)
       -> the step x (closed form for TRPO, a CPO/PCPO subproblem for the constrained ones)
@@ -18,23 +19,21 @@ computed), ``recovery_violation`` (CPO's recovery epochs; NaN otherwise), ``cg_r
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
-import warnings
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
-import numpy as np
 import torch
 
 from cmdp import distributed
 from cmdp.algorithms.base import Algorithm, constraint_values
+from cmdp.algorithms.line_search import line_search
+from cmdp.algorithms.subproblem import ProposedStep, SolveOutcome, check_backends, several_constraint_backends
 from cmdp.batch import Batch
 from cmdp.config import TrainConfig, check_positive, setting
 from cmdp.errors import BadInputError
 from cmdp.policies import ActorCritic
-from cmdp.solvers import CPOProblem, PCPOProblem, Solution, available_backends, solve, verify
 from cmdp.surrogates import (
     NO_PREDICTION,
     NOT_MEASURED,
@@ -45,12 +44,8 @@ from cmdp.surrogates import (
     build_surrogates,
     constraint_metrics,
     fisher_rows,
-    get_flat,
     natural_directions,
     predict,
-    set_flat,
-    surrogate_values,
-    trainable,
 )
 
 NAN = math.nan
@@ -115,184 +110,6 @@ class CriticFitter:
         return {"loss_v": loss_v, "loss_vc": loss_vc}
 
 
-@dataclass(frozen=True)
-class Acceptance:
-    """When a line-search trial passes: mean KL <= ``kl_max``; the cost surrogate rose by at most
-    ``cost_rise_max`` (None: not checked; with m constraints a tuple, one bound per cost surrogate, every one
-    checked); the reward surrogate did not get worse (if ``reward_gain``)."""
-
-    kl_max: float
-    cost_rise_max: float | tuple[float, ...] | None = None
-    reward_gain: bool = True
-
-    def rejects(self, values: SurrogateValues) -> str:
-        """Why ``values`` fail (empty when they pass)."""
-        if not values.is_finite():
-            return "non-finite surrogate"
-        if values.kl > self.kl_max:
-            return "kl"
-        if isinstance(self.cost_rise_max, tuple):
-            over = [i for i, (v, top) in enumerate(zip(values.costs, self.cost_rise_max, strict=True)) if v > top]
-            if over:
-                return f"cost {over[0]}"
-        elif self.cost_rise_max is not None and values.cost > self.cost_rise_max:
-            return "cost"
-        if self.reward_gain and values.reward < 0:
-            return "reward"
-        return ""
-
-
-@dataclass(frozen=True)
-class LineSearchResult:
-    """``steps`` backtracking steps were taken (``max_steps`` when every trial failed); ``fraction`` of the
-    full step is applied (0 when reverted); ``full_step`` / ``applied`` are the surrogates measured at the
-    full step and at the parameters left; ``reject`` why the last rejected trial failed."""
-
-    accepted: bool
-    steps: int
-    fraction: float
-    full_step: SurrogateValues
-    applied: SurrogateValues
-    reject: str
-    time: float
-
-
-def line_search(agent: ActorCritic, batch: Batch, x: np.ndarray, acceptance: Acceptance, coef: float,
-                max_steps: int, adv: torch.Tensor | None = None) -> LineSearchResult:
-    """Try theta_k + coef^j x for j = 0 .. max_steps - 1; keep the first that ``acceptance`` passes, else
-    restore theta_k. ``adv`` is the reward advantage the surrogate uses (default ``batch.adv``)."""
-    start = time.perf_counter()
-    params = trainable(agent.actor)
-    theta = get_flat(params)
-    step = torch.as_tensor(x, dtype=theta.dtype)
-    full, reject = NOT_MEASURED, ""
-    for j in range(max_steps):
-        fraction = coef ** j
-        set_flat(params, theta + fraction * step)
-        values = surrogate_values(agent.actor, batch, adv)
-        if j == 0:
-            full = values
-        why = acceptance.rejects(values)
-        if not why:
-            return LineSearchResult(True, j, fraction, full, values, reject, time.perf_counter() - start)
-        reject = why
-    set_flat(params, theta)
-    unmoved = SurrogateValues(0.0, 0.0, 0.0, (0.0,) * batch.n_costs)
-    return LineSearchResult(False, max_steps, 0.0, full, unmoved, reject,
-                            time.perf_counter() - start)
-
-
-@dataclass(frozen=True)
-class SolveOutcome:
-    """The solver's answer (None when the update is skipped, with ``skip_reason``), the backend that gave
-    it, and with ``verify_solver`` the relative difference of its step from the reference's."""
-
-    solution: Solution | None
-    backend: str
-    disagreement: float
-    skip_reason: str
-    time: float
-
-
-def _failure(sol: Solution) -> str:
-    if not sol.ok:
-        return f"status {sol.status!r}"
-    if not np.all(np.isfinite(sol.x)):
-        return "non-finite step"
-    return ""
-
-
-def solve_subproblem(problem: CPOProblem | PCPOProblem, train: TrainConfig) -> SolveOutcome:
-    """Solve with ``train.solver``; on a failure (an exception, a failed status or a non-finite step) try
-    ``train.solver_fallback`` (when set and different), else skip. Never returns a garbage step."""
-    start = time.perf_counter()
-    reasons = []
-    backends = [train.solver]
-    if train.solver_fallback not in ("", train.solver):
-        backends.append(train.solver_fallback)
-    for backend in backends:
-        try:
-            sol = solve(problem, backend=backend)
-        except Exception as err:  # noqa: BLE001 (any solver failure is reported and survived)
-            reasons.append(f"{backend}: {type(err).__name__}: {err}")
-            continue
-        why = _failure(sol)
-        if why:
-            reasons.append(f"{backend}: {why}")
-            continue
-        if reasons:
-            warnings.warn(f"solver {train.solver!r} failed ({'; '.join(reasons)}); used {backend!r}",
-                          stacklevel=2)
-        disagreement = _verify(problem, backend, train) if train.verify_solver else NAN
-        return SolveOutcome(sol, backend, disagreement, "", time.perf_counter() - start)
-    reason = "; ".join(reasons)
-    warnings.warn(f"update skipped: every solver failed ({reason})", stacklevel=2)
-    return SolveOutcome(None, "", NAN, reason, time.perf_counter() - start)
-
-
-def _verify(problem: CPOProblem | PCPOProblem, backend: str, train: TrainConfig) -> float:
-    """Relative difference |x - x_ref| / max(|x|, |x_ref|) of ``backend``'s step from the reference's."""
-    if backend == train.verify_solver:
-        return 0.0
-    try:
-        report = verify(problem, backends=[backend], reference=train.verify_solver)
-        disagreement = report.per_backend[backend].x
-    except Exception as err:  # noqa: BLE001 (a failing reference is reported, not fatal)
-        warnings.warn(f"verification with {train.verify_solver!r} failed: {type(err).__name__}: {err}",
-                      stacklevel=3)
-        return math.inf
-    if not disagreement <= train.verify_tolerance:
-        warnings.warn(f"SOLVER DISAGREEMENT: {backend!r} and reference {train.verify_solver!r} steps differ "
-                      f"by {disagreement:.3g} (relative), above the tolerance {train.verify_tolerance:g}",
-                      stacklevel=3)
-    return disagreement
-
-
-def several_constraint_backends(train: TrainConfig, problem_kind: str) -> TrainConfig:
-    """With m > 1 constraints the analytic dual does not apply (it takes one): a run on the default
-    ``--solver analytic`` moves to ``clarabel`` with a printed notice, an ``analytic`` fallback to ``cvxpy``;
-    ``--verify-solver analytic`` (asked for explicitly) is refused. One constraint: ``train`` unchanged."""
-    if train.n_costs == 1:
-        return train
-    if train.verify_solver == "analytic":
-        able = [b for b in available_backends(problem_kind) if b != "analytic"]
-        raise BadInputError(f"bad value for verify_solver: 'analytic' with {train.n_costs} constraints; the "
-                            f"analytic dual takes one; valid: {', '.join(able)}")
-    changes = {}
-    if train.solver == "analytic":
-        changes["solver"] = "clarabel"
-    if train.solver_fallback == "analytic":
-        changes["solver_fallback"] = "cvxpy" if changes.get("solver", train.solver) != "cvxpy" else "clarabel"
-    if changes and distributed.is_main():
-        print(f"{train.algo}: {train.n_costs} constraints: the analytic dual takes one, so "
-              + ", ".join(f"{k.replace('_', '-')} {v}" for k, v in changes.items()) + " (docs/algorithms.md)")
-    return dataclasses.replace(train, **changes)
-
-
-def check_backends(train: TrainConfig, problem_kind: str) -> None:
-    """Refuse unknown or unsuitable solver names before the run starts (bad input)."""
-    able = available_backends(problem_kind)
-    for flag, name in (("solver", train.solver), ("solver_fallback", train.solver_fallback),
-                       ("verify_solver", train.verify_solver)):
-        if name and name not in able:
-            raise BadInputError(f"bad value for {flag}: {name!r}; valid for {problem_kind.upper()}: "
-                                f"{', '.join(able)}")
-
-
-@dataclass(frozen=True)
-class ProposedStep:
-    """What an algorithm's middle part hands back: the step (None to skip), the line search's rule, the
-    solver bookkeeping, the algorithm's multiplier for the log, and for CPO's recovery step the linearised
-    violation b.x + c it leaves (``recovery_violation``; NaN otherwise)."""
-
-    x: np.ndarray | None
-    acceptance: Acceptance | None
-    case: str
-    multiplier: float = NAN
-    outcome: SolveOutcome | None = None
-    recovery_violation: float = NAN
-
-
 def per_constraint_columns(train: TrainConfig, record: UpdateRecord) -> dict[str, float]:
     """Predicted and measured cost-surrogate changes per constraint: ``surr_cost_pred_<key>`` b_i.x,
     ``surr_cost_full_<key>`` at the full step, ``surr_cost_actual_<key>`` after the line search (NaN where
@@ -304,6 +121,29 @@ def per_constraint_columns(train: TrainConfig, record: UpdateRecord) -> dict[str
         values = values if len(values) == len(keys) else (NAN,) * len(keys)
         out.update({f"surr_cost_{name}_{k}": float(v) for k, v in zip(keys, values, strict=True)})
     return out
+
+
+def apply_proposal(agent: ActorCritic, batch: Batch, data: SurrogateData, proposal: ProposedStep,
+                   config: SecondOrderConfig, adv: torch.Tensor | None = None) -> tuple[UpdateRecord, float]:
+    """Line-search ``proposal`` on ``batch`` (``config``'s backtracking; the policy stays where it is when there
+    is no step) and record what happened: the update's bookkeeping columns and the line search's seconds.
+    ``data`` are the surrogates the step was computed from, ``adv`` the reward advantage they used."""
+    outcome = proposal.outcome or SolveOutcome(None, "", NAN, "", 0.0)
+    if proposal.x is None or proposal.acceptance is None:  # both or neither (ProposedStep checks)
+        record = UpdateRecord(prediction=NO_PREDICTION, full_step=NOT_MEASURED,
+                              applied=SurrogateValues(0.0, 0.0, 0.0, (0.0,) * data.m), ls_steps=0,
+                              ls_accepted=False, ls_fraction=0.0, ls_reject="", case=proposal.case,
+                              solve_time=outcome.time, solver_backend=outcome.backend,
+                              solver_disagreement=outcome.disagreement,
+                              skip_reason=outcome.skip_reason or proposal.case, multiplier=proposal.multiplier)
+        return record, 0.0
+    ls = line_search(agent, batch, proposal.x, proposal.acceptance, config.backtrack_coef,
+                     config.line_search_steps, adv)
+    record = UpdateRecord(prediction=predict(data, proposal.x), full_step=ls.full_step, applied=ls.applied,
+                          ls_steps=ls.steps, ls_accepted=ls.accepted, ls_fraction=ls.fraction, ls_reject=ls.reject,
+                          case=proposal.case, solve_time=outcome.time, solver_backend=outcome.backend,
+                          solver_disagreement=outcome.disagreement, skip_reason="", multiplier=proposal.multiplier)
+    return record, ls.time
 
 
 class SecondOrderAlgorithm(Algorithm):
@@ -336,20 +176,7 @@ class SecondOrderAlgorithm(Algorithm):
         data = build_surrogates(self.agent.actor, batch, constraint, cfg.cg_damping, adv=adv, rows=rows)
         directions = natural_directions(data, cfg.cg_iters, with_cost=self.needs_cost_direction)
         proposal = self.propose(data, directions)
-        outcome = proposal.outcome or SolveOutcome(None, "", NAN, "", 0.0)
-        solver = (proposal.case, outcome.time, outcome.backend, outcome.disagreement)
-        if proposal.x is None:
-            unmoved = SurrogateValues(0.0, 0.0, 0.0, (0.0,) * data.m)
-            record = UpdateRecord(NO_PREDICTION, NOT_MEASURED, unmoved, 0, False, 0.0, "", *solver,
-                                  outcome.skip_reason or proposal.case, proposal.multiplier)
-            ls_time = 0.0
-        else:
-            prediction = predict(data, proposal.x)
-            ls = line_search(self.agent, batch, proposal.x, proposal.acceptance, cfg.backtrack_coef,
-                             cfg.line_search_steps, adv)
-            ls_time = ls.time
-            record = UpdateRecord(prediction, ls.full_step, ls.applied, ls.steps, ls.accepted, ls.fraction,
-                                  ls.reject, *solver, "", proposal.multiplier)
+        record, ls_time = apply_proposal(self.agent, batch, data, proposal, cfg, adv)
         start = time.perf_counter()
         losses = self.critics.fit(batch)
         v, w = directions.v, directions.w
@@ -371,3 +198,19 @@ class SecondOrderAlgorithm(Algorithm):
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.critics.optimizer.load_state_dict(state["critic_optimizer"])
         self.generator.set_state(state["generator"])
+
+
+class SubproblemAlgorithm(SecondOrderAlgorithm):
+    """A second-order method whose step solves a convex subproblem of kind ``problem_kind`` ("cpo" or
+    "pcpo") with the ``--solver`` backend (CPO, PCPO): the solver settings are checked against the backends
+    that solve that kind before the run starts, and with m > 1 constraints the one-constraint analytic
+    backend is replaced (:func:`cmdp.algorithms.subproblem.several_constraint_backends`)."""
+
+    uses_solver = True
+    max_constraints = None
+    problem_kind: ClassVar[str]
+
+    def __init__(self, agent: ActorCritic, config: SecondOrderConfig, train: TrainConfig) -> None:
+        train = several_constraint_backends(train, self.problem_kind)
+        check_backends(train, self.problem_kind)
+        super().__init__(agent, config, train)

@@ -13,7 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cmdp.algorithms.second_order import Acceptance, ProposedStep, SecondOrderAlgorithm, SecondOrderConfig
+from cmdp.algorithms.line_search import Acceptance
+from cmdp.algorithms.second_order import SecondOrderAlgorithm, SecondOrderConfig
+from cmdp.algorithms.subproblem import ProposedStep
 from cmdp.surrogates import NaturalDirections, SurrogateData
 
 

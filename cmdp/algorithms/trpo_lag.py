@@ -18,7 +18,8 @@ import torch
 
 from cmdp.algorithms.base import constraint_columns, lagrangian_advantage, measured_costs
 from cmdp.algorithms.ppo_lag import LagrangeConfig
-from cmdp.algorithms.second_order import ProposedStep, SecondOrderConfig
+from cmdp.algorithms.second_order import SecondOrderConfig
+from cmdp.algorithms.subproblem import ProposedStep
 from cmdp.algorithms.trpo import TRPO
 from cmdp.batch import Batch
 from cmdp.config import TrainConfig

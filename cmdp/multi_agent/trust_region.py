@@ -25,7 +25,8 @@ from typing import Any
 
 import torch
 
-from cmdp.algorithms.second_order import ProposedStep, SolveOutcome, line_search
+from cmdp.algorithms.second_order import apply_proposal
+from cmdp.algorithms.subproblem import ProposedStep
 from cmdp.batch import Batch
 from cmdp.config import TrainConfig
 from cmdp.multi_agent.algorithm import MultiAgentAlgorithm, per_agent
@@ -34,18 +35,13 @@ from cmdp.multi_agent.sampler import MultiAgentBatch
 from cmdp.multi_agent.sequential import SequentialWeights, agent_order
 from cmdp.policies import ActorCritic
 from cmdp.surrogates import (
-    NO_PREDICTION,
-    NOT_MEASURED,
     ConstraintValue,
     NaturalDirections,
     SurrogateData,
-    SurrogateValues,
-    UpdateRecord,
     build_surrogates,
     constraint_value,
     fisher_rows,
     natural_directions,
-    predict,
 )
 
 NAN = math.nan
@@ -65,16 +61,7 @@ def agent_step(member: ActorCritic, data: Batch, constraint: ConstraintValue, co
     sd = build_surrogates(member.actor, data, constraint, config.cg_damping, rows=rows)
     directions = natural_directions(sd, config.cg_iters, with_cost=with_cost)
     proposal: ProposedStep = propose(sd, directions)
-    outcome = proposal.outcome or SolveOutcome(None, "", NAN, "", 0.0)
-    solver = (proposal.case, outcome.time, outcome.backend, outcome.disagreement)
-    if proposal.x is None:
-        record = UpdateRecord(NO_PREDICTION, NOT_MEASURED, SurrogateValues(0.0, 0.0, 0.0), 0, False, 0.0, "",
-                              *solver, outcome.skip_reason or proposal.case, proposal.multiplier)
-    else:
-        ls = line_search(member, data, proposal.x, proposal.acceptance, config.backtrack_coef,
-                         config.line_search_steps)
-        record = UpdateRecord(predict(sd, proposal.x), ls.full_step, ls.applied, ls.steps, ls.accepted, ls.fraction,
-                              ls.reject, *solver, "", proposal.multiplier)
+    record, _ = apply_proposal(member, data, sd, proposal, config)
     v, w = directions.v, directions.w
     r, s = (float(sd.g @ w), float(sd.b @ w)) if w is not None else (NAN, NAN)
     return {**record.metrics(), "c": sd.c, "q": float(sd.g @ v), "r": r, "s": s, "cg_residual": directions.residual}

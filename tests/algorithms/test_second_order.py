@@ -1,5 +1,6 @@
-"""The shared second-order machinery: line search, acceptance rules, solver fallback and verification,
-the step each algorithm proposes, bookkeeping columns, configuration errors and state round trips."""
+"""The shared second-order machinery: solver fallback and verification, the step each algorithm proposes,
+bookkeeping columns, configuration errors and state round trips (the line search:
+test_second_order_line_search.py)."""
 
 from __future__ import annotations
 
@@ -13,8 +14,7 @@ import pytest
 import torch
 
 from cmdp.algorithms import algorithm_class
-from cmdp.algorithms import second_order as so
-from cmdp.algorithms.second_order import Acceptance, line_search
+from cmdp.algorithms import subproblem as so
 from cmdp.config import TrainConfig
 from cmdp.envs import make_vector_env
 from cmdp.errors import BadInputError
@@ -22,14 +22,11 @@ from cmdp.policies import IdentityNormalizer, make_actor_critic
 from cmdp.rollout import Collector
 from cmdp.solvers import solve
 from cmdp.surrogates import (
-    SurrogateValues,
     build_surrogates,
     constraint_value,
     dense_fisher,
     get_flat,
     natural_directions,
-    set_flat,
-    surrogate_values,
     trainable,
 )
 
@@ -62,73 +59,6 @@ def make_run(algo: str, task: str = "TinyCMDP-v0", steps_per_env: int = 200, see
 @pytest.fixture(scope="module")
 def tiny():
     return make_run("cpo")
-
-
-# ------------------------------------------------------------------------------------------------ line search
-
-
-def kl_at(algo, batch, x: np.ndarray) -> float:
-    """The mean KL of the actor moved by x (the actor is left where it was)."""
-    params = trainable(algo.agent.actor)
-    theta = get_flat(params)
-    set_flat(params, theta + torch.as_tensor(x, dtype=theta.dtype))
-    kl = surrogate_values(algo.agent.actor, batch).kl
-    set_flat(params, theta)
-    return kl
-
-
-def random_step(n: int, size: float, seed: int = 0) -> np.ndarray:
-    x = np.random.default_rng(seed).standard_normal(n)
-    return size * x / np.linalg.norm(x)
-
-
-def test_line_search_takes_the_full_step_when_it_passes(tiny):
-    algo, batch = tiny
-    params = trainable(algo.agent.actor)
-    theta = get_flat(params)
-    x = random_step(theta.numel(), 0.05)
-    result = line_search(algo.agent, batch, x, Acceptance(kl_max=1.0, reward_gain=False), 0.8, 10)
-    assert result.accepted and result.steps == 0 and result.fraction == 1.0
-    torch.testing.assert_close(get_flat(params), theta + torch.as_tensor(x, dtype=theta.dtype))
-    assert result.applied == result.full_step == surrogate_values(algo.agent.actor, batch)
-    set_flat(params, theta)
-
-
-def test_line_search_backtracks_until_the_kl_bound_holds(tiny):
-    algo, batch = tiny
-    params = trainable(algo.agent.actor)
-    theta = get_flat(params)
-    x = random_step(theta.numel(), 2.0)
-    full_kl = kl_at(algo, batch, x)
-    bound = full_kl / 10
-    result = line_search(algo.agent, batch, x, Acceptance(kl_max=bound, reward_gain=False), 0.8, 30)
-    assert result.accepted and result.steps > 0 and result.fraction == pytest.approx(0.8 ** result.steps)
-    assert result.applied.kl <= bound and result.full_step.kl == pytest.approx(full_kl)
-    step = torch.as_tensor(x, dtype=theta.dtype)
-    torch.testing.assert_close(get_flat(params), theta + result.fraction * step)
-    set_flat(params, theta)
-    # the trial before the accepted one broke the bound: the search took the first that passed
-    assert kl_at(algo, batch, x * 0.8 ** (result.steps - 1)) > bound
-
-
-def test_line_search_reverts_exactly_when_nothing_passes(tiny):
-    algo, batch = tiny
-    params = trainable(algo.agent.actor)
-    theta = get_flat(params)
-    result = line_search(algo.agent, batch, random_step(theta.numel(), 0.5), Acceptance(kl_max=-1.0), 0.8, 7)
-    assert not result.accepted and result.steps == 7 and result.fraction == 0.0 and result.reject == "kl"
-    assert torch.equal(get_flat(params), theta)
-
-
-def test_acceptance_rules():
-    rule = Acceptance(kl_max=0.01, cost_rise_max=0.002, reward_gain=True)
-    assert rule.rejects(SurrogateValues(0.1, 0.001, 0.005)) == ""
-    assert rule.rejects(SurrogateValues(0.1, 0.001, 0.02)) == "kl"
-    assert rule.rejects(SurrogateValues(0.1, 0.003, 0.005)) == "cost"
-    assert rule.rejects(SurrogateValues(-0.1, 0.001, 0.005)) == "reward"
-    assert rule.rejects(SurrogateValues(math.nan, 0.0, 0.0)) == "non-finite surrogate"
-    relaxed = Acceptance(kl_max=0.01, cost_rise_max=None, reward_gain=False)
-    assert relaxed.rejects(SurrogateValues(-0.1, 10.0, 0.005)) == ""
 
 
 # ---------------------------------------------------------------------------- the steps the algorithms take
