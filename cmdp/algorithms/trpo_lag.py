@@ -10,6 +10,7 @@ Several constraints: one multiplier per constraint, each from its own J_c_i and 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -44,17 +45,19 @@ class TRPOLag(TRPO):
         self.multiplier = MultiplierVector(config.make_multiplier, train.n_costs)
         self._lams = [math.nan] * train.n_costs
 
-    def objective_advantage(self, batch: Batch) -> torch.Tensor:
+    def update(self, batch: Batch) -> dict[str, float | str]:
+        """(1) the multipliers from this batch's measured J_c against the limits, (2) TRPO's update on the
+        Lagrangian advantage they give (``objective_advantage``)."""
         self._lams = self.multiplier.update(measured_costs(batch, self.train), self.train.cost_limits())
+        metrics = super().update(batch)
+        return {**metrics, **constraint_columns(self.train, "multiplier", self._lams)}
+
+    def objective_advantage(self, batch: Batch) -> torch.Tensor:
+        """(A - lam A_c) / (1 + lam) with the multipliers of this epoch (set by ``update``)."""
         return lagrangian_advantage(batch.adv, batch.adv_c, self._lams[0] if len(self._lams) == 1 else self._lams)
 
     def propose(self, data: SurrogateData, directions: NaturalDirections) -> ProposedStep:
-        step = super().propose(data, directions)
-        return ProposedStep(step.x, step.acceptance, step.case, multiplier=sum(self._lams))
-
-    def update(self, batch: Batch) -> dict[str, float | str]:
-        metrics = super().update(batch)
-        return {**metrics, **constraint_columns(self.train, "multiplier", self._lams)}
+        return dataclasses.replace(super().propose(data, directions), multiplier=sum(self._lams))
 
     def state_dict(self) -> dict[str, Any]:
         return {**super().state_dict(), "multiplier": self.multiplier.state_dict()}
