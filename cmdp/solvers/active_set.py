@@ -28,6 +28,7 @@ is again a projection of the same form, min 1/2 |z + N'h|^2 s.t. -N z <= 0, whic
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 
 import numpy as np
@@ -187,20 +188,40 @@ def project_exact(
 
 def least_violation_projection(
     mu: np.ndarray, G: np.ndarray, h: np.ndarray,
-    action_qp: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, bool, bool, str]],
-    slack_qp: Callable[[sp.csc_matrix, sp.csc_matrix], np.ndarray],
+    action_qp: Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, bool, bool, str]],
+    slack_qp: Callable[[sp.csc_matrix, sp.csc_matrix, np.ndarray], np.ndarray],
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, bool, str]:
-    """One env of the action projection for a QP/conic backend: ``action_qp(bound)`` projects ``mu`` onto
-    {G a <= bound} and returns (x, nu, ok, infeasible, status); when {G a <= h} is empty, ``slack_qp(P, A)``
-    returns the a-part of min 1/2 |t|^2 s.t. G a - t <= h over (a, t) (P, A given in (a, t) order), p* is its
-    violation and the answer is the projection onto {G a <= h + p*} (``relaxed_bound``).
-    Returns (x [k], nu [M], p* [M], infeasible, ok, status)."""
+    """One env of the action projection for a QP/conic backend, given its two solves: ``action_qp(mu, G,
+    bound)`` projects ``mu`` onto {G a <= bound} and returns (x, nu, ok, infeasible, status); when {G a <= h} is
+    empty, ``slack_qp(P, A, h)`` returns the minimiser (a, t) of 1/2 (a, t)'P(a, t) s.t. A (a, t) <= h, here
+    min 1/2 |t|^2 s.t. G a - t <= h; p* is the violation at its a and the answer is the projection onto
+    {G a <= h + p*} (``relaxed_bound``). Returns (x [k], nu [M], p* [M], infeasible, ok, status)."""
     M, k = G.shape
-    x, nu, ok, infeasible, status = action_qp(h)
+    x, nu, ok, infeasible, status = action_qp(mu, G, h)
     if not infeasible:
         return x, nu, np.zeros(M), False, ok, status
     P = sp.block_diag([sp.csc_matrix((k, k)), sp.identity(M)], format="csc")
     A = sp.hstack([sp.csc_matrix(G), -sp.identity(M)], format="csc")
-    p = np.maximum(G @ slack_qp(P, A) - h, 0.0)
-    x, nu, ok, still, relaxed = action_qp(relaxed_bound(G, h, mu, p))
+    p = np.maximum(G @ slack_qp(P, A, h)[:k] - h, 0.0)
+    x, nu, ok, still, relaxed = action_qp(mu, G, relaxed_bound(G, h, mu, p))
     return x, nu, p, True, ok and not still, f"{status}; least violation: {relaxed}"
+
+
+ActionTuple = tuple[np.ndarray, np.ndarray, np.ndarray, bool, bool, str]
+
+
+def least_violation_method(
+    action_qp: Callable[..., tuple[np.ndarray, np.ndarray, bool, bool, str]],
+    slack_qp: Callable[..., np.ndarray],
+) -> Callable[..., ActionTuple]:
+    """A backend's ``project_one`` from its two solves, each called with the caller's solver ``options`` as a
+    keyword (``action_qp(mu, G, bound, options=...)``, ``slack_qp(P, A, h, options=...)``; see
+    :func:`least_violation_projection`)."""
+
+    def project_one(self: object, mu: np.ndarray, G: np.ndarray, h: np.ndarray, **options: object) -> ActionTuple:
+        """One env of the action projection; an empty set gets the least-violation point
+        (:func:`cmdp.solvers.active_set.least_violation_projection`)."""
+        return least_violation_projection(mu, G, h, functools.partial(action_qp, options=options),
+                                          functools.partial(slack_qp, options=options))
+
+    return project_one

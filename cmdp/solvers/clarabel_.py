@@ -14,7 +14,7 @@ import clarabel
 import numpy as np
 import scipy.sparse as sp
 
-from cmdp.solvers.active_set import least_violation_projection
+from cmdp.solvers.active_set import least_violation_method
 from cmdp.solvers.reduction import Metric, ProjectionCoords, TrustRegionCoords
 from cmdp.solvers.registry import Backend, Primitive, register_backend
 
@@ -77,22 +77,33 @@ def _soc_rows(R: sp.spmatrix, delta: float, extra_cols: int = 0) -> tuple[sp.spm
     return A, b
 
 
+def _action_qp(mu: np.ndarray, G: np.ndarray, h: np.ndarray,
+               options: dict[str, object]) -> tuple[np.ndarray, np.ndarray, bool, bool, str]:
+    """min 1/2 |x - mu|^2 s.t. G x <= h: (x, nu, ok, infeasible, status); x = mu where Clarabel gave nothing."""
+    k, M = mu.size, h.size
+    sol, status = _run(sp.identity(k, format="csc"), -mu, sp.csc_matrix(G), h, [clarabel.NonnegativeConeT(M)],
+                       options)
+    if _final(status) in _INFEASIBLE:
+        return mu.copy(), np.zeros(M), True, True, status
+    x = np.asarray(sol.x, float)
+    if x.size != k or not np.all(np.isfinite(x)):
+        return mu.copy(), np.zeros(M), False, False, status
+    return x, np.maximum(np.asarray(sol.z, float), 0.0), _final(status) in _SOLVED, False, status
+
+
+def _slack_qp(P: sp.csc_matrix, A: sp.csc_matrix, h: np.ndarray, options: dict[str, object]) -> np.ndarray:
+    """min 1/2 z'Pz s.t. A z <= h: the minimiser z (the action projection's least-violation problem)."""
+    sol, _ = _run(P, np.zeros(P.shape[0]), A, h, [clarabel.NonnegativeConeT(h.size)], options)
+    return np.asarray(sol.x, float)
+
+
 @register_backend
 class ClarabelBackend(Backend):
     name = "clarabel"
     problems = ("cpo", "pcpo", "actions")
     polishable = True
 
-    def project_one(
-        self, mu: np.ndarray, G: np.ndarray, h: np.ndarray, **options: object
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, bool, str]:
-        """One env of the action projection; an empty set gets the least-violation point: p* from
-        min 1/2 |t|^2 s.t. G a - t <= h over (a, t), then the projection onto {G a <= h + p*}."""
-        def slack(P: sp.csc_matrix, A: sp.csc_matrix) -> np.ndarray:
-            sol, _ = _run(P, np.zeros(P.shape[0]), A, h, [clarabel.NonnegativeConeT(G.shape[0])], options)
-            return np.asarray(sol.x[:G.shape[1]], float)
-
-        return least_violation_projection(mu, G, h, lambda bound: _action_qp(mu, G, bound, options), slack)
+    project_one = least_violation_method(_action_qp, _slack_qp)
 
     def trust_region_lp(self, coords: TrustRegionCoords, **options: object) -> Primitive:
         B, c, k, m = coords.B, coords.c, coords.g.size, coords.c.size
@@ -184,17 +195,3 @@ class ClarabelBackend(Backend):
             ok=_final(status) in _SOLVED,
             almost=_final(status) in _ALMOST,
         )
-
-
-def _action_qp(mu: np.ndarray, G: np.ndarray, h: np.ndarray,
-               options: dict[str, object]) -> tuple[np.ndarray, np.ndarray, bool, bool, str]:
-    """min 1/2 |x - mu|^2 s.t. G x <= h: (x, nu, ok, infeasible, status); x = mu where Clarabel gave nothing."""
-    k, M = mu.size, h.size
-    sol, status = _run(sp.identity(k, format="csc"), -mu, sp.csc_matrix(G), h, [clarabel.NonnegativeConeT(M)],
-                       options)
-    if _final(status) in _INFEASIBLE:
-        return mu.copy(), np.zeros(M), True, True, status
-    x = np.asarray(sol.x, float)
-    if x.size != k or not np.all(np.isfinite(x)):
-        return mu.copy(), np.zeros(M), False, False, status
-    return x, np.maximum(np.asarray(sol.z, float), 0.0), _final(status) in _SOLVED, False, status

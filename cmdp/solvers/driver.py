@@ -66,17 +66,8 @@ def check_constraint_count(problem: CPOProblem | PCPOProblem, backend: Backend, 
 
 def _failed(problem: CPOProblem | PCPOProblem, prim: Primitive, system: str, reference: np.ndarray) -> Step:
     nan = np.full(problem.m, np.nan)
-    return Step(
-        np.full(problem.n, np.nan),
-        math.nan,
-        nan,
-        prim.status,
-        False,
-        "failed",
-        system,
-        reference,
-        np.zeros(problem.m),
-    )
+    return Step(x=np.full(problem.n, np.nan), lam=math.nan, nu=nan, status=prim.status, ok=False, kind="failed",
+                system=system, reference_step=reference, relax=np.zeros(problem.m))
 
 
 class _NoFreeDirection(Backend):
@@ -124,18 +115,12 @@ def run_cpo(
     zeros = np.zeros(problem.m)
 
     def done(prim: Primitive, lam: float, nu: np.ndarray, kind: str) -> Step:
-        return Step(raw.to_x(rho * prim.y), lam, nu, prim.status, True, kind, system, raw.trpo_step, zeros)
+        return Step(x=raw.to_x(rho * prim.y), lam=lam, nu=nu, status=prim.status, ok=True, kind=kind, system=system,
+                    reference_step=raw.trpo_step, relax=zeros)
 
     if not np.any(problem._data.g):
-        origin = ProjectionCoords(
-            np.zeros(coords.g.size),
-            coords.B,
-            coords.c,
-            coords.metric,
-            coords.to_x,
-            system,
-            np.zeros(problem.n),
-        )
+        origin = ProjectionCoords(y0=np.zeros(coords.g.size), B=coords.B, c=coords.c, metric=coords.metric,
+                                  to_x=coords.to_x, system=system, x_r=np.zeros(problem.n))
         prim = backend.projection(origin, **options)
         if polishing and (prim.ok or prim.almost) and not prim.infeasible:
             prim = polish_projection(origin.y0, origin.B, origin.c, origin.metric, prim, 1.0)
@@ -194,19 +179,9 @@ def _recover(
     violations = np.maximum(raw.B @ y + raw.c, 0.0)  # in the problem's own units
     # The weighted objective is the same function of y in both units; the trust constraint is rho^2 times
     # larger in y', hence lam = lam' / rho^2.
-    return Step(
-        raw.to_x(y),
-        rec.lam / rho**2,
-        violations,
-        rec.status,
-        True,
-        "recovery",
-        system,
-        raw.trpo_step,
-        np.zeros(problem.m),
-        infeasible=True,
-        recovery_weights=weights / row_scale,
-    )
+    return Step(x=raw.to_x(y), lam=rec.lam / rho**2, nu=violations, status=rec.status, ok=True, kind="recovery",
+                system=system, reference_step=raw.trpo_step, relax=np.zeros(problem.m), infeasible=True,
+                recovery_weights=weights / row_scale)
 
 
 def _plainly_infeasible(coords: TrustRegionCoords) -> bool:
@@ -263,18 +238,9 @@ def run_pcpo(
     else:
         infeasible = shared_infeasible
     lam = _reward_multiplier(problem, raw.x_r)
-    return Step(
-        raw.to_x(sigma * prim.y),
-        lam,
-        sigma * prim.nu / row,
-        prim.status,
-        True,
-        "projection",
-        system,
-        raw.x_r,
-        relax if infeasible else np.zeros(problem.m),
-        infeasible=infeasible,
-    )
+    return Step(x=raw.to_x(sigma * prim.y), lam=lam, nu=sigma * prim.nu / row, status=prim.status, ok=True,
+                kind="projection", system=system, reference_step=raw.x_r,
+                relax=relax if infeasible else np.zeros(problem.m), infeasible=infeasible)
 
 
 def _row_norms(B: np.ndarray, metric: Metric) -> np.ndarray:

@@ -14,7 +14,7 @@ import osqp
 import scipy.sparse as sp
 
 from cmdp.solvers._quiet import quiet_stdout
-from cmdp.solvers.active_set import least_violation_projection
+from cmdp.solvers.active_set import least_violation_method
 from cmdp.solvers.reduction import ProjectionCoords
 from cmdp.solvers.registry import Backend, Primitive, register_backend
 
@@ -32,22 +32,34 @@ DEFAULT_SETTINGS = {
 }
 
 
+def _action_qp(mu: np.ndarray, G: np.ndarray, h: np.ndarray,
+               options: dict[str, object]) -> tuple[np.ndarray, np.ndarray, bool, bool, str]:
+    """min 1/2 |x - mu|^2 s.t. G x <= h: (x, nu, ok, infeasible, status); x = mu where OSQP gave nothing."""
+    k, M = mu.size, h.size
+    sol = _osqp(sp.identity(k, format="csc"), -mu, sp.csc_matrix(G), np.full(M, -np.inf), h, options)
+    status = str(sol.info.status)
+    if sol.info.status_val == osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE:
+        return mu.copy(), np.zeros(M), True, True, status
+    x = np.asarray(sol.x, float)
+    if not np.all(np.isfinite(x)):
+        return mu.copy(), np.zeros(M), False, False, status
+    ok = sol.info.status_val == osqp.SolverStatus.OSQP_SOLVED
+    return x, np.maximum(np.asarray(sol.y, float), 0.0), ok, False, status
+
+
+def _slack_qp(P: sp.csc_matrix, A: sp.csc_matrix, h: np.ndarray, options: dict[str, object]) -> np.ndarray:
+    """min 1/2 z'Pz s.t. A z <= h: the minimiser z (the action projection's least-violation problem)."""
+    sol = _osqp(P, np.zeros(P.shape[0]), A, np.full(h.size, -np.inf), h, options)
+    return np.asarray(sol.x, float)
+
+
 @register_backend
 class OSQPBackend(Backend):
     name = "osqp"
     problems = ("pcpo", "actions")
     polishable = True
 
-    def project_one(
-        self, mu: np.ndarray, G: np.ndarray, h: np.ndarray, **options: object
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, bool, str]:
-        """One env of the action projection; an empty set gets the least-violation point: p* from
-        min 1/2 |t|^2 s.t. G a - t <= h over (a, t), then the projection onto {G a <= h + p*}."""
-        def slack(P: sp.csc_matrix, A: sp.csc_matrix) -> np.ndarray:
-            sol = _osqp(P, np.zeros(P.shape[0]), A, np.full(G.shape[0], -np.inf), h, options)
-            return np.asarray(sol.x[:G.shape[1]], float)
-
-        return least_violation_projection(mu, G, h, lambda bound: _action_qp(mu, G, bound, options), slack)
+    project_one = least_violation_method(_action_qp, _slack_qp)
 
     def projection(self, coords: ProjectionCoords, **options: object) -> Primitive:
         k, m = coords.y0.size, coords.c.size
@@ -101,18 +113,3 @@ def _osqp(P: sp.csc_matrix, q: np.ndarray, A: sp.csc_matrix, lower: np.ndarray, 
 # For the action projection OSQP itself decides feasibility, so its infeasibility test keeps a usable
 # tolerance (at 1e-12 it runs to the iteration limit on clearly empty sets).
 ACTION_SETTINGS = {**DEFAULT_SETTINGS, "eps_prim_inf": 1e-7, "eps_dual_inf": 1e-7}
-
-
-def _action_qp(mu: np.ndarray, G: np.ndarray, h: np.ndarray,
-               options: dict[str, object]) -> tuple[np.ndarray, np.ndarray, bool, bool, str]:
-    """min 1/2 |x - mu|^2 s.t. G x <= h: (x, nu, ok, infeasible, status); x = mu where OSQP gave nothing."""
-    k, M = mu.size, h.size
-    sol = _osqp(sp.identity(k, format="csc"), -mu, sp.csc_matrix(G), np.full(M, -np.inf), h, options)
-    status = str(sol.info.status)
-    if sol.info.status_val == osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE:
-        return mu.copy(), np.zeros(M), True, True, status
-    x = np.asarray(sol.x, float)
-    if not np.all(np.isfinite(x)):
-        return mu.copy(), np.zeros(M), False, False, status
-    ok = sol.info.status_val == osqp.SolverStatus.OSQP_SOLVED
-    return x, np.maximum(np.asarray(sol.y, float), 0.0), ok, False, status

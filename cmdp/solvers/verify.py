@@ -51,21 +51,25 @@ class VerifyReport:
     solutions: dict[str, Solution]
     per_backend: dict[str, BackendDisagreement] = field(default_factory=dict)
 
+    def _largest(self, part: str) -> float:
+        """The largest ``BackendDisagreement.<part>`` over the checked backends (0 with none)."""
+        return max((getattr(d, part) for d in self.per_backend.values()), default=0.0)
+
     @property
     def x_disagreement(self) -> float:
-        return max((d.x for d in self.per_backend.values()), default=0.0)
+        return self._largest("x")
 
     @property
     def objective_disagreement(self) -> float:
-        return max((d.objective for d in self.per_backend.values()), default=0.0)
+        return self._largest("objective")
 
     @property
     def multiplier_disagreement(self) -> float:
-        return max((d.multipliers for d in self.per_backend.values()), default=0.0)
+        return self._largest("multipliers")
 
     @property
     def max_disagreement(self) -> float:
-        return max((d.largest for d in self.per_backend.values()), default=0.0)
+        return self._largest("largest")
 
     @property
     def cases_agree(self) -> bool:

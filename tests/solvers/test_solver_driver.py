@@ -116,3 +116,52 @@ def test_pcpo_with_inconsistent_constraints_projects_onto_their_least_squares_re
     assert step.ok and step.infeasible
     np.testing.assert_allclose(step.relax, [1.0, 1.0], rtol=1e-8)
     np.testing.assert_allclose(step.x, x_r - (b @ x_r) / (b @ w) * w, rtol=1e-8, atol=1e-10)
+
+
+def test_recovery_weights_are_the_inverse_metric_lengths_of_the_rows():
+    """w_i = 1 / (sqrt(2 delta) sqrt(b_i' M^-1 b_i)) from a dense solve with M, 0 for a zero row. Catches
+    a weight in M instead of M^-1 (the whitener applied the wrong way) or a missing sqrt(2 delta)."""
+    from cmdp.solvers.driver import recovery_weights
+    from cmdp.solvers.reduction import Metric
+
+    rng = np.random.default_rng(3)
+    M = spd_matrix(rng, 4, 50.0)
+    B = rng.standard_normal((3, 4))
+    B[1] = 0.0
+    delta = 0.02
+    expected = np.array([0.0 if not np.any(b) else 1.0 / (np.sqrt(2 * delta) * np.sqrt(b @ np.linalg.solve(M, b)))
+                         for b in B])
+    np.testing.assert_allclose(recovery_weights(B, Metric(4, M), delta), expected, rtol=1e-10)
+    np.testing.assert_allclose(recovery_weights(B, Metric(4), delta),
+                               [0.0 if not np.any(b) else 1 / (np.sqrt(2 * delta) * np.linalg.norm(b)) for b in B])
+
+
+def test_pcpo_trust_multiplier_is_sqrt_q_over_2_delta():
+    """PCPO's lam is the multiplier of the reward step's trust region, sqrt(g'H^-1 g / (2 delta)) with
+    H^-1 g from a dense solve. Catches q computed with H g instead of H^-1 g (the anchors' slip)."""
+    rng = np.random.default_rng(4)
+    inst = cpo_instance(rng, 5, 30.0, "both-active-c-pos")
+    problem = PCPOProblem(g=inst.g, b=inst.b, c=inst.c, delta=inst.delta, H=inst.H, metric="kl")
+    step = run_pcpo(problem, registered()["analytic"])
+    q = inst.g @ np.linalg.solve(inst.H, inst.g)
+    assert step.ok and step.lam == pytest.approx(np.sqrt(q / (2 * inst.delta)), rel=1e-9)
+
+
+def test_formulation_and_constraint_count_are_refused_with_the_alternatives():
+    """A full-space formulation on an operator H, an unknown formulation and more constraints than a
+    backend takes are refused, naming what works. Catches a backend silently handed a problem it cannot
+    represent (the analytic dual given m = 2 would drop a constraint)."""
+    from cmdp.solvers.registry import UnsupportedProblemError
+
+    rng = np.random.default_rng(5)
+    inst = cpo_instance(rng, 4, 10.0, "both-active-c-pos")
+    operator = CPOProblem(g=inst.g, b=inst.b, c=inst.c, delta=inst.delta, H=lambda v: inst.H @ v,
+                          Hinv_g=np.linalg.solve(inst.H, inst.g), Hinv_b=np.linalg.solve(inst.H, inst.b))
+    with pytest.raises(UnsupportedProblemError, match="dense H"):
+        run_cpo(operator, registered()["clarabel"], formulation="full")
+    with pytest.raises(ValueError, match="formulation must be one of"):
+        run_cpo(dense(inst), registered()["clarabel"], formulation="sparse")
+    two = CPOProblem(g=inst.g, b=np.stack([inst.b, -inst.b]), c=np.array([inst.c, -1.0]), delta=inst.delta,
+                     H=inst.H)
+    with pytest.raises(UnsupportedProblemError, match=r"at most 1 .*backends that can: \['clarabel', 'cvxpy'\]"):
+        run_cpo(two, registered()["analytic"])
