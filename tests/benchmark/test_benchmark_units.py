@@ -132,7 +132,8 @@ CRASHY = '''
 import os
 from pathlib import Path
 
-from cmdp.benchmark import STARTED_FILE, CellResult
+from cmdp.benchmark import CellResult
+from cmdp.run_files import STARTED_FILE
 
 
 def run(cell, token):
