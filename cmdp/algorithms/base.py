@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import torch
+from torch.distributions import Distribution
 
 from cmdp.batch import Batch
 from cmdp.policies import ActorCritic
@@ -100,3 +101,14 @@ def clipped_surrogate_loss(logp: torch.Tensor, old_logp: torch.Tensor, adv: torc
     """PPO's clipped objective, as a loss to minimise: -mean(min(r A, clip(r, 1-e, 1+e) A))."""
     ratio = torch.exp(logp - old_logp)
     return -torch.min(ratio * adv, ratio.clamp(1.0 - clip, 1.0 + clip) * adv).mean()
+
+
+def ppo_clip_loss(clip: float) -> Callable[[Distribution, Batch], torch.Tensor]:
+    """The actor loss ``loss(dist, mb)`` of PPO's clipped objective with clip range ``clip``, for
+    ``MinibatchOptimizer.run``: :func:`clipped_surrogate_loss` of the minibatch's actions ``mb.act``, collecting
+    log-probabilities ``mb.logp`` [B] and advantages ``mb.adv`` [B] under the new distribution ``dist``."""
+
+    def loss(dist: Distribution, mb: Batch) -> torch.Tensor:
+        return clipped_surrogate_loss(dist.log_prob(mb.act), mb.logp, mb.adv, clip)
+
+    return loss

@@ -27,10 +27,10 @@ import torch
 
 from cmdp.algorithms.base import (
     Algorithm,
-    clipped_surrogate_loss,
     constraint_columns,
     lagrangian_advantage,
     measured_costs,
+    ppo_clip_loss,
 )
 from cmdp.algorithms.first_order import FirstOrderConfig, MinibatchOptimizer
 from cmdp.batch import Batch
@@ -102,9 +102,7 @@ class CPPOPID(Algorithm):
         lam = lams[0] if len(lams) == 1 else lams
         mixed = dataclasses.replace(
             batch, adv=pid_advantage(batch.adv, batch.adv_c, lam, cfg.pid_sum_norm, cfg.pid_diff_norm))
-        clip = cfg.clip
-        metrics = self.learner.run(
-            mixed, lambda dist, mb: clipped_surrogate_loss(dist.log_prob(mb.act), mb.logp, mb.adv, clip))
+        metrics = self.learner.run(mixed, ppo_clip_loss(cfg.clip))
         after = surrogate_values(self.agent.actor, batch)
         return {**metrics, "kl": after.kl, "surr_reward_actual": after.reward, "surr_cost_actual": after.cost,
                 "multiplier": sum(lams), **constraint_columns(self.train, "multiplier", lams)}

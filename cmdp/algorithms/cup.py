@@ -37,7 +37,7 @@ from typing import Any
 import torch
 from torch.distributions import Distribution, kl_divergence
 
-from cmdp.algorithms.base import Algorithm, clipped_surrogate_loss, constraint_columns
+from cmdp.algorithms.base import Algorithm, constraint_columns, ppo_clip_loss
 from cmdp.algorithms.first_order import FirstOrderConfig, MinibatchOptimizer
 from cmdp.algorithms.focops import NU_UNITS, CappedMultiplier, check_nu_units, nu_violation, standardized
 from cmdp.batch import Batch
@@ -109,9 +109,7 @@ class CUP(Algorithm):
     def update(self, batch: Batch) -> dict[str, float]:
         cfg, actor = self.config, self.agent.actor
         nus = self.nu.update(*nu_violation(batch, self.train, cfg.nu_units))
-        clip = cfg.clip
-        stage1 = self.improve.run(
-            batch, lambda dist, mb: clipped_surrogate_loss(dist.log_prob(mb.act), mb.logp, mb.adv, clip))
+        stage1 = self.improve.run(batch, ppo_clip_loss(cfg.clip))
         mid = surrogate_values(actor, batch)
 
         with torch.no_grad():

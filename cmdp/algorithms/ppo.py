@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from cmdp.algorithms.base import Algorithm, clipped_surrogate_loss
+from cmdp.algorithms.base import Algorithm, ppo_clip_loss
 from cmdp.algorithms.first_order import FirstOrderConfig, MinibatchOptimizer
 from cmdp.batch import Batch
 from cmdp.config import TrainConfig
@@ -27,9 +27,7 @@ class PPO(Algorithm):
         self.learner = MinibatchOptimizer(agent, config, train)
 
     def update(self, batch: Batch) -> dict[str, float]:
-        clip = self.config.clip
-        metrics = self.learner.run(
-            batch, lambda dist, mb: clipped_surrogate_loss(dist.log_prob(mb.act), mb.logp, mb.adv, clip))
+        metrics = self.learner.run(batch, ppo_clip_loss(self.config.clip))
         after = surrogate_values(self.agent.actor, batch)
         return {**metrics, "surr_reward_actual": after.reward, "surr_cost_actual": after.cost}
 

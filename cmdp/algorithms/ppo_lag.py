@@ -28,6 +28,7 @@ from cmdp.algorithms.base import (
     constraint_columns,
     lagrangian_advantage,
     measured_costs,
+    ppo_clip_loss,
 )
 from cmdp.algorithms.first_order import FirstOrderConfig, MinibatchOptimizer
 from cmdp.batch import Batch
@@ -114,8 +115,7 @@ class PPOLag(Algorithm):
                 dist.log_prob(mb.act), mb.logp, mb.adv, mb.adv_c, lam, clip))
         else:
             lagrangian = dataclasses.replace(batch, adv=lagrangian_advantage(batch.adv, batch.adv_c, lam))
-            metrics = self.learner.run(
-                lagrangian, lambda dist, mb: clipped_surrogate_loss(dist.log_prob(mb.act), mb.logp, mb.adv, clip))
+            metrics = self.learner.run(lagrangian, ppo_clip_loss(clip))
         after = surrogate_values(self.agent.actor, batch)
         return {**metrics, "multiplier": sum(lams), "surr_reward_actual": after.reward,
                 "surr_cost_actual": after.cost, **constraint_columns(self.train, "multiplier", lams),

@@ -9,6 +9,7 @@ import copy
 import csv
 import dataclasses
 import math
+from types import SimpleNamespace
 
 import gymnasium as gym
 import numpy as np
@@ -18,6 +19,7 @@ from torch.distributions import Categorical
 
 import tasks  # noqa: F401  (registers the tabular ids)
 from cmdp.algorithms import algorithm_class
+from cmdp.algorithms.base import ppo_clip_loss
 from cmdp.algorithms.cppo_pid import CPPOPIDConfig, pid_advantage
 from cmdp.algorithms.cup import CUPConfig, cup_projection_loss, projection_coef
 from cmdp.algorithms.focops import CappedMultiplier, FOCOPSConfig, focops_loss
@@ -59,6 +61,24 @@ ACTIONS = torch.tensor([0, 0, 1, 2])
 
 def per_sample(x: np.ndarray) -> torch.Tensor:
     return torch.as_tensor(x, dtype=torch.float64)[ACTIONS]
+
+
+def test_ppo_clip_loss_is_the_clipped_objective_by_hand():
+    """ppo_clip_loss(0.2) on ratios (1.5, 0.5, 1.1, 0.7) with advantages (1, 1, -1, -1): the terms
+    min(r A, clip(r, 0.8, 1.2) A) are 1.2 (clipped), 0.5, -1.1 and -0.8 (clipped), so the loss is
+    -(1.2 + 0.5 - 1.1 - 0.8) / 4 = 0.05, and only the two unclipped samples carry a gradient, d loss / d logp_i
+    = -r_i A_i / 4. Catches a factory that binds the wrong clip, swaps the new and old log-probabilities or reads
+    another advantage column."""
+    ratios, adv = torch.tensor([1.5, 0.5, 1.1, 0.7], dtype=torch.float64), torch.tensor([1.0, 1.0, -1.0, -1.0])
+    old_logp = torch.tensor([-0.3, -1.2, -0.7, -2.0], dtype=torch.float64)
+    new_logp = (old_logp + ratios.log()).requires_grad_()
+    dist = SimpleNamespace(log_prob=lambda act: new_logp[act])
+    mb = SimpleNamespace(act=torch.arange(4), logp=old_logp, adv=adv.double(), adv_c=torch.full((4,), 9.0))
+    loss = ppo_clip_loss(0.2)(dist, mb)
+    assert float(loss.detach()) == pytest.approx(0.05, abs=1e-12)
+    loss.backward()
+    np.testing.assert_allclose(new_logp.grad.numpy(), [0.0, -0.5 / 4, 1.1 / 4, 0.0], atol=1e-12)
+    assert float(ppo_clip_loss(0.6)(dist, mb)) == pytest.approx(-(1.5 + 0.5 - 1.1 - 0.7) / 4, abs=1e-12)
 
 
 def test_focops_loss_minimiser_is_the_papers_nonparametric_optimum():
