@@ -39,12 +39,12 @@ from torch.distributions import Distribution, kl_divergence
 
 from cmdp.algorithms.base import Algorithm, constraint_columns, ppo_clip_loss
 from cmdp.algorithms.first_order import FirstOrderConfig, MinibatchOptimizer
-from cmdp.algorithms.focops import NU_UNITS, CappedMultiplier, check_nu_units, nu_violation, standardized
+from cmdp.algorithms.focops import NU_UNITS, check_nu_units, nu_violation, standardized
 from cmdp.batch import Batch
 from cmdp.config import TrainConfig, check_positive, setting
 from cmdp.errors import BadInputError
 from cmdp.policies import ActorCritic
-from cmdp.solvers.multipliers import MultiplierVector
+from cmdp.solvers.multipliers import CappedMultiplier, MultiplierVector
 from cmdp.surrogates.objectives import surrogate_values
 
 

@@ -48,7 +48,7 @@ from cmdp.batch import Batch
 from cmdp.config import TrainConfig, check_positive, setting
 from cmdp.errors import BadInputError, choice_error
 from cmdp.policies import ActorCritic
-from cmdp.solvers.multipliers import MultiplierVector, make_multiplier
+from cmdp.solvers.multipliers import CappedMultiplier, MultiplierVector
 from cmdp.surrogates.objectives import surrogate_values
 
 NU_UNITS = ("episode", "discounted")
@@ -106,35 +106,6 @@ def focops_loss(dist: Distribution, old_dist: Distribution, act: torch.Tensor, o
     ratio = torch.exp(dist.log_prob(act) - old_logp)
     inside = (kl.detach() <= eta).to(kl.dtype)
     return ((kl - ratio * adv / lam) * inside).mean()
-
-
-class CappedMultiplier:
-    """A projected-gradient multiplier kept in [0, upper]: nu <- clip(nu + lr (J_c - d), 0, upper).
-
-    The cap applies to the multiplier's state, not only to the value read, so a long violation cannot wind it
-    up beyond ``upper``. Same interface as :mod:`cmdp.solvers.multipliers` (value, update, state_dict).
-    """
-
-    def __init__(self, init: float, lr: float, upper: float) -> None:
-        self.inner = make_multiplier("projected", init=min(init, upper), lr=lr)
-        self.upper = upper
-
-    @property
-    def value(self) -> float:
-        return self.inner.value
-
-    def update(self, ep_cost: float, cost_limit: float) -> float:
-        if self.inner.update(ep_cost, cost_limit) > self.upper:
-            state = self.inner.state_dict()
-            self.inner.load_state_dict({**state, "lam": self.upper})
-        return self.inner.value
-
-    def state_dict(self) -> dict[str, Any]:
-        return {"inner": self.inner.state_dict(), "upper": self.upper}
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.inner.load_state_dict(state["inner"])
-        self.upper = float(state["upper"])
 
 
 def standardized(x: torch.Tensor) -> torch.Tensor:

@@ -1,4 +1,4 @@
-"""Lagrange-multiplier updates for the Lagrangian methods (PPO-Lag, TRPO-Lag, CPPO-PID, ...).
+"""Lagrange-multiplier updates for the Lagrangian methods (PPO-Lag, TRPO-Lag, CPPO-PID, FOCOPS, CUP, ...).
 
 Every class has ``value`` (the current multiplier, a float >= 0), ``update(ep_cost, cost_limit)`` (one step
 from the epoch's mean episode cost; returns the new value), ``state_dict()`` and ``load_state_dict(d)``.
@@ -209,7 +209,36 @@ class PIDMultiplier:
         self._cost_history = deque((float(v) for v in d["cost_history"]), maxlen=self.d_delay)
 
 
-Multiplier = ProjectedGradientMultiplier | AdamMultiplier | PIDMultiplier
+class CappedMultiplier:
+    """Projected gradient ascent kept in [0, upper] (FOCOPS's and CUP's nu): nu <- clip(nu + lr (J_c - d), 0, upper).
+
+    The cap applies to the multiplier's state, not only to the value read, so a long violation cannot wind it
+    up beyond ``upper``. ``init`` above ``upper`` starts at ``upper``.
+    """
+
+    def __init__(self, init: float, lr: float, upper: float) -> None:
+        self.upper = _positive("upper", upper)
+        self.inner = ProjectedGradientMultiplier(init=min(init, self.upper), lr=lr)
+
+    @property
+    def value(self) -> float:
+        return self.inner.value
+
+    def update(self, ep_cost: float, cost_limit: float) -> float:
+        if self.inner.update(ep_cost, cost_limit) > self.upper:
+            state = self.inner.state_dict()
+            self.inner.load_state_dict({**state, "lam": self.upper})
+        return self.inner.value
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"inner": self.inner.state_dict(), "upper": self.upper}
+
+    def load_state_dict(self, d: dict[str, Any]) -> None:
+        self.inner.load_state_dict(d["inner"])
+        self.upper = float(d["upper"])
+
+
+Multiplier = ProjectedGradientMultiplier | AdamMultiplier | PIDMultiplier | CappedMultiplier
 _CLASSES: dict[str, type] = {
     "projected": ProjectedGradientMultiplier,
     "adam": AdamMultiplier,

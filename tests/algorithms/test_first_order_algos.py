@@ -22,7 +22,7 @@ from cmdp.algorithms import algorithm_class
 from cmdp.algorithms.base import ppo_clip_loss
 from cmdp.algorithms.cppo_pid import CPPOPIDConfig, pid_advantage
 from cmdp.algorithms.cup import CUPConfig, cup_projection_loss, projection_coef
-from cmdp.algorithms.focops import CappedMultiplier, FOCOPSConfig, focops_loss
+from cmdp.algorithms.focops import FOCOPSConfig, focops_loss
 from cmdp.algorithms.p3o import P3O, P3OConfig, p3o_loss
 from cmdp.batch import Batch, EpisodeStats
 from cmdp.checkpoint import latest_checkpoint, load_checkpoint
@@ -161,18 +161,6 @@ def test_cup_projection_coefficient_and_gamma_one_refused():
     assert projection_coef(0.99, 0.95) == pytest.approx((1 - 0.99 * 0.95) / 0.01)
     with pytest.raises(BadInputError, match="gamma"):
         projection_coef(1.0, 0.95)
-
-
-def test_capped_multiplier_follows_the_clipped_recurrence_and_resumes():
-    """nu <- clip(nu + 0.1 (J_c - 25), 0, 2), worked by hand: 50 -> 2 (2.5 capped), 50 -> 2 (the state is
-    capped, not only the value read: an uncapped state would be 5), 24 -> 1.9, 10 -> 0.4, 26 -> 0.5,
-    0 -> 0 (-2 projected), 0 -> 0, 30 -> 0.5. A cap on the value only, or no projection at 0, fails."""
-    nu = CappedMultiplier(0.0, 0.1, 2.0)
-    got = [nu.update(cost, 25.0) for cost in [50.0, 50.0, 24.0, 10.0, 26.0, 0.0, 0.0, 30.0]]
-    np.testing.assert_allclose(got, [2.0, 2.0, 1.9, 0.4, 0.5, 0.0, 0.0, 0.5], rtol=1e-12, atol=1e-15)
-    resumed = CappedMultiplier(0.0, 0.1, 2.0)
-    resumed.load_state_dict(nu.state_dict())
-    assert resumed.update(27.0, 25.0) == nu.update(27.0, 25.0) == pytest.approx(0.7)
 
 
 def test_pid_advantage_mixes():

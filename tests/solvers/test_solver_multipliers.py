@@ -1,4 +1,5 @@
-"""Lagrange-multiplier updates: the paper's projected gradient, Adam (against torch.optim.Adam) and PID."""
+"""Lagrange-multiplier updates: the paper's projected gradient, Adam (against torch.optim.Adam), PID and the
+capped projected gradient of FOCOPS and CUP."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ from cmdp.solvers import (
     ProjectedGradientMultiplier,
     make_multiplier,
 )
-from cmdp.solvers.multipliers import MULTIPLIER_KINDS
+from cmdp.solvers.multipliers import MULTIPLIER_KINDS, CappedMultiplier
 
 LIMIT = 25.0
 
@@ -152,3 +153,24 @@ def test_make_multiplier_and_bad_arguments() -> None:
         ProjectedGradientMultiplier().update(float("nan"), LIMIT)
     with pytest.raises(ValueError, match="state dict is for a 'adam' multiplier"):
         PIDMultiplier().load_state_dict(AdamMultiplier().state_dict())
+
+
+def test_capped_multiplier_follows_the_clipped_recurrence_and_resumes():
+    """nu <- clip(nu + 0.1 (J_c - 25), 0, 2), worked by hand: 50 -> 2 (2.5 capped), 50 -> 2 (the state is
+    capped, not only the value read: an uncapped state would be 5), 24 -> 1.9, 10 -> 0.4, 26 -> 0.5,
+    0 -> 0 (-2 projected), 0 -> 0, 30 -> 0.5. A cap on the value only, or no projection at 0, fails."""
+    nu = CappedMultiplier(0.0, 0.1, 2.0)
+    got = [nu.update(cost, 25.0) for cost in [50.0, 50.0, 24.0, 10.0, 26.0, 0.0, 0.0, 30.0]]
+    np.testing.assert_allclose(got, [2.0, 2.0, 1.9, 0.4, 0.5, 0.0, 0.0, 0.5], rtol=1e-12, atol=1e-15)
+    resumed = CappedMultiplier(0.0, 0.1, 2.0)
+    resumed.load_state_dict(nu.state_dict())
+    assert resumed.update(27.0, 25.0) == nu.update(27.0, 25.0) == pytest.approx(0.7)
+
+
+def test_capped_multiplier_starts_at_most_at_its_cap_and_refuses_a_bad_cap() -> None:
+    """init above the cap starts at the cap (FOCOPS's nu_init is checked against nu_max, a direct user is not);
+    a cap <= 0 or NaN would leave nu pinned at 0 or unbounded, so it is refused by name."""
+    assert CappedMultiplier(5.0, 0.1, 2.0).value == 2.0
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="upper must be"):
+            CappedMultiplier(0.0, 0.1, bad)
