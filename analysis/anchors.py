@@ -14,6 +14,8 @@ from pathlib import Path
 
 import pandas as pd
 
+from cmdp.errors import ResultsError
+
 ANCHOR_DIR = Path(__file__).resolve().parents[1] / "docs" / "results" / "anchors"
 RESULTS_FILE = "omnisafe_on_policy_1e7.csv"
 SPEED_FILE = "speed.csv"
@@ -28,7 +30,7 @@ def _read(path: Path, columns: tuple[str, ...]) -> pd.DataFrame:
     frame = pd.read_csv(path)
     missing = [c for c in columns if c not in frame.columns and c != "steps_per_s"]
     if missing:
-        raise ValueError(f"anchor file {path.name} lacks the columns {missing}")
+        raise ResultsError(f"anchor file {path.name} lacks the columns {missing}")
     return frame
 
 

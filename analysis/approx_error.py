@@ -32,6 +32,7 @@ import pandas as pd
 from analysis.plotting import FigureSet, colours, line_styles, new_figure, save_figure
 from analysis.results import has_values, numeric
 from analysis.stats import seed_curves
+from cmdp.errors import BadInputError
 
 TINY = 1e-12
 GROUP = ["task", "variant"]
@@ -90,7 +91,7 @@ def comparison_pairs(rows: pd.DataFrame, q: Quantity, comparison: str) -> tuple[
             return empty
         return numeric(rows, q.pred).to_numpy(), numeric(rows, q.full).to_numpy(), "full"
     if comparison != "applied":
-        raise ValueError(f"comparison={comparison!r}; valid: {', '.join(COMPARISONS)}")
+        raise BadInputError(f"comparison={comparison!r}; valid: {', '.join(COMPARISONS)}")
     if not has_values(rows, q.actual):
         return empty
     if has_values(rows, "ls_accepted"):

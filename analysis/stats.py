@@ -11,6 +11,7 @@ import numpy as np
 import pandas as pd
 
 from analysis.results import numeric
+from cmdp.errors import BadInputError
 
 GROUP = ["task", "variant"]
 
@@ -41,7 +42,7 @@ def seed_curves(frame: pd.DataFrame, metric: str, smooth: int = 1) -> pd.DataFra
 def last_epochs(frame: pd.DataFrame, last_n: int) -> pd.DataFrame:
     """The rows of each run's last ``last_n`` logged epochs."""
     if last_n < 1:
-        raise ValueError(f"last_n={last_n!r}; valid: a positive number of epochs")
+        raise BadInputError(f"last_n={last_n!r}; valid: a positive number of epochs")
     final_epoch = frame.groupby("run")["epoch"].transform("max")
     return frame[frame["epoch"] > final_epoch - last_n]
 

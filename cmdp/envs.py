@@ -10,7 +10,7 @@ import gymnasium as gym
 import numpy as np
 
 import tasks  # noqa: F401  (registers the cmdp task suite with gymnasium)
-from cmdp.errors import BadInputError
+from cmdp.errors import BadInputError, NonFiniteError
 from cmdp.user_task import build, is_entry_point, resolve
 
 
@@ -108,7 +108,7 @@ def step_costs(infos: dict, done: np.ndarray, key: str = "cost") -> np.ndarray:
         if key in final:
             cost = np.where(done, np.asarray(final[key], dtype=np.float64), cost)
     if not np.all(np.isfinite(cost)):
-        raise FloatingPointError(f"non-finite cost {key!r} from the environment: {cost}")
+        raise NonFiniteError(f"non-finite cost {key!r} from the environment: {cost}")
     return cost
 
 

@@ -8,10 +8,14 @@
     │   ├── UnsupportedProblemError  the backend cannot take this problem
     │   └── CMDPInfeasibleError      no policy of a finite CMDP meets its cost limit
     ├── ResultsError             a results path holds no readable runs (analysis)
-    └── PeerFailure              another torch.distributed process died or did not answer (RuntimeError)
+    ├── RunError                 a training run failed: a run it started did not finish (RuntimeError)
+    │   └── NonFiniteError           non-finite rewards, costs or parameters (FloatingPointError too)
+    └── PeerFailure              another torch.distributed process died or did not answer (RuntimeError;
+                                 cmdp.distributed)
 
-Each keeps the built-in exception it used to be (``ValueError``; ``RuntimeError`` for PeerFailure) as a second
-base, so code written against the built-in exceptions still catches them. This module imports nothing, so
+Each keeps the built-in exception it used to be (``ValueError``; ``RuntimeError`` for RunError and PeerFailure;
+``FloatingPointError`` for NonFiniteError) as a second base, so code written against the built-in exceptions
+still catches them. This module imports nothing, so
 every part (the numpy-only solvers, the analysis) can use it.
 """
 
@@ -49,6 +53,15 @@ class CMDPInfeasibleError(SolverError):
 
 class ResultsError(CmdpError, ValueError):
     """A results path that holds no readable runs, or a table that lacks the columns an analysis needs."""
+
+
+class RunError(CmdpError, RuntimeError):
+    """A training run failed: one that a benchmark or an estimate started did not finish, or it diverged."""
+
+
+class NonFiniteError(RunError, FloatingPointError):
+    """An environment returned a non-finite reward or cost, or an update produced non-finite parameters; the
+    message names the step or epoch."""
 
 
 def choice_error(what: str, value: object, valid: list[str] | tuple[str, ...]) -> BadInputError:

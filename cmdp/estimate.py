@@ -29,6 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from cmdp.benchmark import Cell, CellResult, cell_state, run_local
+from cmdp.errors import BadInputError, RunError
 
 PROBE_EPOCHS = 2
 DEFAULT_PROBE_EPOCH_STEPS = 4000
@@ -66,7 +67,7 @@ def probe_cells(cells: list[Cell], folder: Path, epoch_steps: int = DEFAULT_PROB
                 epochs: int = PROBE_EPOCHS) -> list[Cell]:
     """One shortened copy of the first cell of each (algo, task, solver), its run directory under ``folder``."""
     if epochs < 2:
-        raise ValueError(f"epochs={epochs!r}; valid: at least 2 (the first epoch only warms up)")
+        raise BadInputError(f"epochs={epochs!r}; valid: at least 2 (the first epoch only warms up)")
     chosen: dict[tuple[str, str, str], Cell] = {}
     for cell in cells:
         chosen.setdefault(cell_key(cell), cell)
@@ -85,7 +86,7 @@ def read_probe(cell: Cell, process_s: float) -> Probe:
 
     rows = pd.read_csv(Path(cell.run_dir) / "progress.csv")
     if len(rows) < 2:
-        raise RuntimeError(f"probe {cell.name} logged {len(rows)} epochs; it needs at least 2")
+        raise RunError(f"probe {cell.name} logged {len(rows)} epochs; it needs at least 2")
     epoch_steps = int(cell.train["steps_per_epoch"])
     later = rows.iloc[1:]
     startup = process_s - float((rows["time_rollout"] + rows["time_update"]).sum())
@@ -113,7 +114,7 @@ def run_probes(cells: list[Cell], epoch_steps: int = DEFAULT_PROBE_EPOCH_STEPS,
 
         run_local(probes, 1, report)
         if failed:
-            raise RuntimeError("probe runs failed: " + "; ".join(failed))
+            raise RunError("probe runs failed: " + "; ".join(failed))
         return [read_probe(c, finished[c.name]) for c in probes]
 
 
@@ -141,7 +142,7 @@ def cell_seconds(cell: Cell, probe: Probe, steps: int | None = None) -> float:
 def pool_makespan(durations: list[float], workers: int) -> float:
     """Wall time of jobs started in the given order, each on the first of ``workers`` workers to free up."""
     if workers < 1:
-        raise ValueError(f"workers={workers!r}; valid: a positive integer")
+        raise BadInputError(f"workers={workers!r}; valid: a positive integer")
     free = [0.0] * min(workers, max(len(durations), 1))
     heapq.heapify(free)
     end = 0.0

@@ -21,7 +21,7 @@ from cmdp.algorithms import algorithm_class, check_configs
 from cmdp.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
 from cmdp.config import TrainConfig, save_run_config
 from cmdp.envs import check_cost_keys, make_vector_env
-from cmdp.errors import BadInputError, UnsafeCheckpointError
+from cmdp.errors import BadInputError, NonFiniteError, UnsafeCheckpointError
 from cmdp.logger import ProgressBar, ProgressLog
 from cmdp.policies import IdentityNormalizer, RunningNormalizer, make_actor_critic
 from cmdp.rollout import Collector
@@ -134,8 +134,8 @@ def train(train_cfg: TrainConfig, algo_cfg: Any, resume: bool = False, trust_che
             metrics = algorithm.update(batch)
             t2 = time.perf_counter()
             if not all(torch.isfinite(p).all() for p in agent.parameters()):
-                raise FloatingPointError(f"the update of epoch {epoch} produced non-finite parameters; "
-                                         f"the last good checkpoint is epoch {saved}")
+                raise NonFiniteError(f"the update of epoch {epoch} produced non-finite parameters; "
+                                     f"the last good checkpoint is epoch {saved}")
             ep = batch.episodes
             cost_sum = distributed.all_reduce_sum(torch.tensor([collector.last_cost_sum])).item()
             row = {"epoch": epoch, "total_steps": epoch * plan.steps_per_epoch, "ep_return": ep.ret,

@@ -9,7 +9,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from cmdp.errors import BadInputError
+from cmdp.errors import BadInputError, NonFiniteError
 
 
 def multi_agent_task_ids() -> list[str]:
@@ -110,5 +110,5 @@ def agent_costs(infos: dict, agents: list[str], name: str) -> np.ndarray:
                                 "ParallelEnv that reports each step's cost in infos[agent]['cost']")
         out[i] = float(info["cost"])
     if not np.all(np.isfinite(out)):
-        raise FloatingPointError(f"{name}: non-finite cost from the environment: {out}")
+        raise NonFiniteError(f"{name}: non-finite cost from the environment: {out}")
     return out

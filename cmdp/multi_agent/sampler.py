@@ -26,7 +26,7 @@ import torch
 
 from cmdp.advantages import gae
 from cmdp.batch import Batch, EpisodeStats
-from cmdp.errors import BadInputError
+from cmdp.errors import BadInputError, NonFiniteError
 from cmdp.multi_agent.envs import agent_costs
 from cmdp.multi_agent.policy import MultiAgentPolicy
 from cmdp.policies import RunningNormalizer
@@ -164,7 +164,7 @@ class MultiAgentCollector:
                     obs, _ = env.reset()
                 self.obs[e] = obs
             if not np.all(np.isfinite(rew[t])):
-                raise FloatingPointError(f"{self.name}: non-finite reward at step {t}: {rew[t]}")
+                raise NonFiniteError(f"{self.name}: non-finite reward at step {t}: {rew[t]}")
 
             self._ep_disc += cost[t] * (self.gamma ** self._ep_len)[:, None]
             self._ep_ret += rew[t]

@@ -16,7 +16,7 @@ from cmdp import distributed
 from cmdp.algorithms import algorithm_class
 from cmdp.checkpoint import save_checkpoint
 from cmdp.config import TrainConfig, save_run_config
-from cmdp.errors import BadInputError
+from cmdp.errors import BadInputError, NonFiniteError
 from cmdp.logger import ProgressBar, ProgressLog
 from cmdp.multi_agent.envs import make_parallel_envs
 from cmdp.multi_agent.policy import make_multi_agent_policy, state_space_of
@@ -86,7 +86,7 @@ def train(train_cfg: TrainConfig, algo_cfg: Any, resume: bool = False, trust_che
             metrics = algorithm.update(batch)
             t2 = time.perf_counter()
             if not all(torch.isfinite(p).all() for p in policy.parameters()):
-                raise FloatingPointError(f"the update of epoch {epoch} produced non-finite parameters")
+                raise NonFiniteError(f"the update of epoch {epoch} produced non-finite parameters")
             ep = batch.episodes
             row = {"epoch": epoch, "total_steps": epoch * plan.steps_per_epoch, "ep_return": ep.ret,
                    "ep_cost": ep.cost, "ep_length": ep.length, "ep_discounted_cost": ep.discounted_cost,

@@ -18,6 +18,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from cmdp.errors import BadInputError
+
 ACTIVATIONS = {"tanh": (torch.tanh, np.tanh), "relu": (torch.relu, lambda v: np.maximum(v, 0.0))}
 
 
@@ -29,7 +31,7 @@ class ConstraintModel(nn.Module):
                  activation: str = "tanh") -> None:
         super().__init__()
         if activation not in ACTIVATIONS:
-            raise ValueError(f"unknown activation {activation!r}; valid: {sorted(ACTIVATIONS)}")
+            raise BadInputError(f"unknown activation {activation!r}; valid: {sorted(ACTIVATIONS)}")
         self.obs_dim, self.act_dim, self.n_constraints = obs_dim, act_dim, n_constraints
         self.hidden, self.activation = tuple(hidden), activation
         sizes = [obs_dim, *hidden, act_dim]

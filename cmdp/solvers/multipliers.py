@@ -11,20 +11,22 @@ import math
 from collections import deque
 from typing import Any
 
+from cmdp.errors import BadInputError
+
 MULTIPLIER_KINDS = ("projected", "adam", "pid")
 
 
 def _finite(name: str, value: float) -> float:
     value = float(value)
     if not math.isfinite(value):
-        raise ValueError(f"{name} must be finite, got {value!r}")
+        raise BadInputError(f"{name} must be finite, got {value!r}")
     return value
 
 
 def _positive(name: str, value: float) -> float:
     value = _finite(name, value)
     if value <= 0:
-        raise ValueError(f"{name} must be > 0, got {value!r}")
+        raise BadInputError(f"{name} must be > 0, got {value!r}")
     return value
 
 
@@ -70,7 +72,7 @@ class AdamMultiplier:
         self._lam = max(0.0, _finite("init", init))
         self.lr = _positive("lr", lr)
         if len(betas) != 2 or not all(0.0 <= float(b) < 1.0 for b in betas):
-            raise ValueError(f"betas must be two numbers in [0, 1), got {betas!r}")
+            raise BadInputError(f"betas must be two numbers in [0, 1), got {betas!r}")
         self.betas = (float(betas[0]), float(betas[1]))
         self.eps = _positive("eps", eps)
         self._m = 0.0
@@ -141,14 +143,14 @@ class PIDMultiplier:
     ) -> None:
         self.kp, self.ki, self.kd = _finite("kp", kp), _finite("ki", ki), _finite("kd", kd)
         if int(d_delay) != d_delay or d_delay < 1:
-            raise ValueError(f"d_delay must be an integer >= 1, got {d_delay!r}")
+            raise BadInputError(f"d_delay must be an integer >= 1, got {d_delay!r}")
         self.d_delay = int(d_delay)
         for name, alpha in (
             ("pid_delta_p_ema_alpha", pid_delta_p_ema_alpha),
             ("pid_delta_d_ema_alpha", pid_delta_d_ema_alpha),
         ):
             if not 0.0 <= float(alpha) < 1.0:
-                raise ValueError(f"{name} must be in [0, 1), got {alpha!r}")
+                raise BadInputError(f"{name} must be in [0, 1), got {alpha!r}")
         self.alpha_p, self.alpha_d = float(pid_delta_p_ema_alpha), float(pid_delta_d_ema_alpha)
         self.sum_norm, self.diff_norm = bool(sum_norm), bool(diff_norm)
         self.penalty_max = _positive("penalty_max", penalty_max)
@@ -248,13 +250,13 @@ _CLASSES: dict[str, type] = {
 
 def _check_kind(d: dict[str, Any], kind: str) -> None:
     if d.get("kind") != kind:
-        raise ValueError(f"state dict is for a {d.get('kind')!r} multiplier, this one is {kind!r}")
+        raise BadInputError(f"state dict is for a {d.get('kind')!r} multiplier, this one is {kind!r}")
 
 
 def make_multiplier(kind: str, **kwargs: Any) -> Multiplier:
     """A multiplier by name: "projected", "adam" or "pid"; ``kwargs`` go to its constructor."""
     if kind not in _CLASSES:
-        raise ValueError(f"unknown multiplier kind {kind!r}; valid kinds: {list(MULTIPLIER_KINDS)}")
+        raise BadInputError(f"unknown multiplier kind {kind!r}; valid kinds: {list(MULTIPLIER_KINDS)}")
     return _CLASSES[kind](**kwargs)
 
 
@@ -274,7 +276,7 @@ class MultiplierVector:
         """One step of each multiplier; returns the m new values."""
         ep_costs, cost_limits = list(ep_costs), list(cost_limits)
         if not len(ep_costs) == len(cost_limits) == len(self.items):
-            raise ValueError(f"need {len(self.items)} costs and limits, got {len(ep_costs)} and {len(cost_limits)}")
+            raise BadInputError(f"need {len(self.items)} costs and limits, got {len(ep_costs)} and {len(cost_limits)}")
         return [item.update(j, d) for item, j, d in zip(self.items, ep_costs, cost_limits, strict=True)]
 
     def state_dict(self) -> dict[str, Any]:
@@ -286,6 +288,6 @@ class MultiplierVector:
     def load_state_dict(self, d: dict[str, Any]) -> None:
         states = d["items"] if d.get("kind") == "vector" else [d]
         if len(states) != len(self.items):
-            raise ValueError(f"the checkpoint holds {len(states)} multipliers; this run has {len(self.items)}")
+            raise BadInputError(f"the checkpoint holds {len(states)} multipliers; this run has {len(self.items)}")
         for item, state in zip(self.items, states, strict=True):
             item.load_state_dict(state)

@@ -18,6 +18,7 @@ import torch
 
 from cmdp import distributed
 from cmdp.batch import Batch
+from cmdp.errors import BadInputError
 from cmdp.policies import Actor
 from cmdp.solvers import CPOProblem, PCPOProblem, conjugate_gradient
 from cmdp.surrogates.fisher import FisherVectorProduct, explicit_fisher
@@ -66,7 +67,7 @@ class SurrogateData:
 def fisher_rows(n: int, fraction: float, generator: torch.Generator) -> torch.Tensor | None:
     """Indices of the batch rows the Fisher is estimated on: a random ``fraction`` of n, or None for all."""
     if not 0 < fraction <= 1:
-        raise ValueError(f"the Fisher subsample fraction must lie in (0, 1], got {fraction!r}")
+        raise BadInputError(f"the Fisher subsample fraction must lie in (0, 1], got {fraction!r}")
     if fraction == 1:
         return None
     return torch.randperm(n, generator=generator)[: max(1, int(round(fraction * n)))]
@@ -88,7 +89,7 @@ def build_surrogates(actor: Actor, batch: Batch, constraint: ConstraintValue | S
     weight = float(len(batch))
     if batch.adv_c.ndim == 2:
         if batch.adv_c.shape[1] != len(constraints):
-            raise ValueError(f"{batch.adv_c.shape[1]} cost columns but {len(constraints)} constraint values")
+            raise BadInputError(f"{batch.adv_c.shape[1]} cost columns but {len(constraints)} constraint values")
         m = len(constraints)
         rows_b = [flat_grad((ratio * batch.adv_c[:, i]).mean(), params, retain_graph=i < m - 1) for i in range(m)]
         b = torch.stack(rows_b)
@@ -142,11 +143,11 @@ def cpo_problem(data: SurrogateData, delta: float, directions: NaturalDirections
     Reduced form with ``directions`` (H the Fisher-vector product), dense form with ``H`` ``[n, n]``.
     """
     if (directions is None) == (H is None):
-        raise ValueError("give either directions (reduced form) or a dense H, not both or neither")
+        raise BadInputError("give either directions (reduced form) or a dense H, not both or neither")
     if H is not None:
         return CPOProblem(g=data.g, b=data.b, c=data.c, delta=delta, H=H)
     if directions.w is None:
-        raise ValueError("the reduced CPO problem needs H^-1 b: call natural_directions(with_cost=True)")
+        raise BadInputError("the reduced CPO problem needs H^-1 b: call natural_directions(with_cost=True)")
     return CPOProblem(g=data.g, b=data.b, c=data.c, delta=delta, H=data.fvp.numpy, Hinv_g=directions.v,
                       Hinv_b=directions.w)
 
@@ -156,7 +157,7 @@ def pcpo_problem(data: SurrogateData, delta: float, metric: str, directions: Nat
     """The PCPO step: x_r = sqrt(2 delta / g'H^-1 g) H^-1 g projected onto b.x + c <= 0 in metric "kl" (L = H)
     or "l2" (L = I). Reduced form with ``directions``, dense form with ``H`` ``[n, n]``."""
     if (directions is None) == (H is None):
-        raise ValueError("give either directions (reduced form) or a dense H, not both or neither")
+        raise BadInputError("give either directions (reduced form) or a dense H, not both or neither")
     if H is not None:
         return PCPOProblem(g=data.g, b=data.b, c=data.c, delta=delta, H=H, metric=metric)
     return PCPOProblem(g=data.g, b=data.b, c=data.c, delta=delta, H=data.fvp.numpy, metric=metric,

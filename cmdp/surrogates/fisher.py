@@ -16,6 +16,7 @@ from torch import nn
 from torch.distributions import Distribution
 
 from cmdp import distributed
+from cmdp.errors import BadInputError
 from cmdp.policies import Actor, mean_kl
 from cmdp.surrogates.flat import flat_grad, trainable
 from cmdp.surrogates.objectives import kl_to_old
@@ -32,7 +33,7 @@ class FisherVectorProduct:
 
     def __init__(self, actor: Actor, obs: torch.Tensor, old_params: torch.Tensor, damping: float) -> None:
         if not damping >= 0:
-            raise ValueError(f"damping must be >= 0, got {damping!r}")
+            raise BadInputError(f"damping must be >= 0, got {damping!r}")
         self.params = trainable(actor)
         self.damping = float(damping)
         self.weight = float(obs.shape[0])
@@ -44,7 +45,7 @@ class FisherVectorProduct:
     def __call__(self, v: torch.Tensor) -> torch.Tensor:
         """(F + damping I) v for ``v`` ``[n]`` (the parameters' dtype)."""
         if v.shape != (self.n,):
-            raise ValueError(f"v must have shape ({self.n},), got {tuple(v.shape)}")
+            raise BadInputError(f"v must have shape ({self.n},), got {tuple(v.shape)}")
         v = v.to(self.dtype)
         fv = flat_grad(self._kl_grad @ v, self.params, retain_graph=True)
         self.calls += 1

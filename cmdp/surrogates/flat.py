@@ -9,6 +9,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from cmdp.errors import BadInputError
+
 
 def trainable(module: nn.Module) -> list[nn.Parameter]:
     """The parameters of ``module`` that require gradients, in ``parameters()`` order."""
@@ -24,7 +26,7 @@ def set_flat(params: list[nn.Parameter], flat: torch.Tensor) -> None:
     """Overwrite ``params`` in place with the entries of ``flat`` ``[n]``."""
     n = sum(p.numel() for p in params)
     if flat.shape != (n,):
-        raise ValueError(f"flat parameter vector must have shape ({n},), got {tuple(flat.shape)}")
+        raise BadInputError(f"flat parameter vector must have shape ({n},), got {tuple(flat.shape)}")
     with torch.no_grad():
         torch.nn.utils.vector_to_parameters(flat.to(params[0].dtype), params)
 

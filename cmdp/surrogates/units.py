@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 from cmdp.batch import EpisodeStats
 from cmdp.config import COST_FORMS
+from cmdp.errors import BadInputError
 
 
 @dataclass(frozen=True)
@@ -49,9 +50,9 @@ def constraint_value(episodes: EpisodeStats, cost_limit: float, cost_form: str,
         measured, units = float(episodes.cost), "per-step: (episode cost - limit) / mean episode length"
     elif cost_form == "discounted":
         if not 0 < gamma < 1:
-            raise ValueError(f"the discounted cost form needs gamma in (0, 1), got {gamma!r}")
+            raise BadInputError(f"the discounted cost form needs gamma in (0, 1), got {gamma!r}")
         horizon = 1.0 / (1.0 - gamma)
         measured, units = float(episodes.discounted_cost), "per-step: (1 - gamma) (discounted cost - limit)"
     else:
-        raise ValueError(f"unknown cost form {cost_form!r}; valid: {', '.join(COST_FORMS)}")
+        raise BadInputError(f"unknown cost form {cost_form!r}; valid: {', '.join(COST_FORMS)}")
     return ConstraintValue(measured, float(cost_limit), horizon, (measured - cost_limit) / horizon, units)
