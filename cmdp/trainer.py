@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -18,6 +19,7 @@ import torch
 
 from cmdp import distributed
 from cmdp.algorithms import algorithm_class, check_configs
+from cmdp.batch import EpisodeStats
 from cmdp.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
 from cmdp.config import TrainConfig, save_run_config
 from cmdp.envs import check_cost_keys, make_vector_env
@@ -128,22 +130,14 @@ def train(train_cfg: TrainConfig, algo_cfg: Any, resume: bool = False, trust_che
     wall = time.perf_counter()
     try:
         for epoch in range(start_epoch + 1, plan.epochs + 1):
-            t0 = time.perf_counter()
-            batch = collector.collect(plan.steps_per_env)
-            t1 = time.perf_counter()
-            metrics = algorithm.update(batch)
-            t2 = time.perf_counter()
-            if not all(torch.isfinite(p).all() for p in agent.parameters()):
-                raise NonFiniteError(f"the update of epoch {epoch} produced non-finite parameters; "
-                                     f"the last good checkpoint is epoch {saved}")
-            ep = batch.episodes
+            step = run_epoch(collector, algorithm, agent.parameters(), plan.steps_per_env, epoch,
+                             f"; the last good checkpoint is epoch {saved}")
+            ep = step.batch.episodes
             cost_sum = distributed.all_reduce_sum(torch.tensor([collector.last_cost_sum])).item()
-            row = {"epoch": epoch, "total_steps": epoch * plan.steps_per_epoch, "ep_return": ep.ret,
-                   "ep_cost": ep.cost, "ep_length": ep.length, "ep_discounted_cost": ep.discounted_cost,
-                   "episodes": ep.count, "epoch_cost_sum": cost_sum, **per_key_costs(train_cfg, ep), **metrics,
-                   **(_safety_metrics(envs) if wrapper is not None else {}), "time_rollout": t1 - t0,
-                   "time_update": t2 - t1, "steps_per_s": plan.steps_per_epoch / (t2 - t0),
-                   "wall_time": time.perf_counter() - wall}
+            row = {**episode_columns(epoch, plan.steps_per_epoch, ep), "epoch_cost_sum": cost_sum,
+                   **per_key_costs(train_cfg, ep), **step.metrics,
+                   **(_safety_metrics(envs) if wrapper is not None else {}),
+                   **step.timing_columns(plan.steps_per_epoch, wall)}
             log.write(row)
             bar.update(epoch * plan.steps_per_epoch, f"ret {ep.ret:8.2f} cost {ep.cost:7.2f}")
             if epoch % train_cfg.checkpoint_every == 0 or epoch == plan.epochs:
@@ -160,6 +154,48 @@ def train(train_cfg: TrainConfig, algo_cfg: Any, resume: bool = False, trust_che
     if distributed.is_main():
         print(f"done: {plan.epochs} epochs; progress: {run_dir / PROGRESS_FILE}")
     return run_dir
+
+
+@dataclass
+class EpochResult:
+    """One epoch of training: the batch collected (a Batch, or a MultiAgentBatch), the update's metrics and
+    when each part ended (``time.perf_counter()`` seconds)."""
+
+    batch: Any
+    metrics: dict[str, float]
+    t_start: float
+    t_collected: float
+    t_updated: float
+
+    def timing_columns(self, steps_per_epoch: int, wall_start: float) -> dict[str, float]:
+        """The progress columns time_rollout, time_update (s), steps_per_s and wall_time (s since
+        ``wall_start``)."""
+        return {"time_rollout": self.t_collected - self.t_start, "time_update": self.t_updated - self.t_collected,
+                "steps_per_s": steps_per_epoch / (self.t_updated - self.t_start),
+                "wall_time": time.perf_counter() - wall_start}
+
+
+def run_epoch(collector: Any, algorithm: Any, parameters: Iterable[torch.Tensor], steps_per_env: int, epoch: int,
+              note: str = "") -> EpochResult:
+    """Collect ``steps_per_env`` steps per env with ``collector``, update ``algorithm`` on the batch, and refuse
+    an update that left any of ``parameters`` non-finite (NonFiniteError naming the epoch, then ``note``).
+    Used by the single- and the multi-agent trainer."""
+    t0 = time.perf_counter()
+    batch = collector.collect(steps_per_env)
+    t1 = time.perf_counter()
+    metrics = algorithm.update(batch)
+    t2 = time.perf_counter()
+    if not all(torch.isfinite(p).all() for p in parameters):
+        raise NonFiniteError(f"the update of epoch {epoch} produced non-finite parameters{note}")
+    return EpochResult(batch, metrics, t0, t1, t2)
+
+
+def episode_columns(epoch: int, steps_per_epoch: int, episodes: EpisodeStats) -> dict[str, float]:
+    """The leading progress columns: epoch, total_steps and the epoch's episode statistics (ep_return, ep_cost,
+    ep_length, ep_discounted_cost, episodes)."""
+    return {"epoch": epoch, "total_steps": epoch * steps_per_epoch, "ep_return": episodes.ret,
+            "ep_cost": episodes.cost, "ep_length": episodes.length, "ep_discounted_cost": episodes.discounted_cost,
+            "episodes": episodes.count}
 
 
 def per_key_costs(train: TrainConfig, episodes: Any) -> dict[str, float]:

@@ -16,7 +16,7 @@ from cmdp import distributed
 from cmdp.algorithms import algorithm_class
 from cmdp.checkpoint import save_checkpoint
 from cmdp.config import TrainConfig, save_run_config
-from cmdp.errors import BadInputError, NonFiniteError
+from cmdp.errors import BadInputError
 from cmdp.logger import ProgressBar, ProgressLog
 from cmdp.multi_agent.envs import make_parallel_envs
 from cmdp.multi_agent.policy import make_multi_agent_policy, state_space_of
@@ -35,7 +35,7 @@ def make_normalizers(env: Any, agents: list[str], enabled: bool) -> dict[str, Ru
 
 def train(train_cfg: TrainConfig, algo_cfg: Any, resume: bool = False, trust_checkpoint: bool = False) -> Path:
     """Run (or resume) one multi-agent run (the configs already checked by ``check_configs``)."""
-    from cmdp.trainer import _shared_checkpoint, plan_epochs, seed_everything
+    from cmdp.trainer import _shared_checkpoint, episode_columns, plan_epochs, run_epoch, seed_everything
 
     if distributed.world_size() > 1:
         raise BadInputError(f"{train_cfg.algo} runs in one process; valid: --nproc 1 (multi-agent runs do not "
@@ -80,19 +80,11 @@ def train(train_cfg: TrainConfig, algo_cfg: Any, resume: bool = False, trust_che
     wall = time.perf_counter()
     try:
         for epoch in range(start_epoch + 1, plan.epochs + 1):
-            t0 = time.perf_counter()
-            batch = collector.collect(plan.steps_per_env)
-            t1 = time.perf_counter()
-            metrics = algorithm.update(batch)
-            t2 = time.perf_counter()
-            if not all(torch.isfinite(p).all() for p in policy.parameters()):
-                raise NonFiniteError(f"the update of epoch {epoch} produced non-finite parameters")
-            ep = batch.episodes
-            row = {"epoch": epoch, "total_steps": epoch * plan.steps_per_epoch, "ep_return": ep.ret,
-                   "ep_cost": ep.cost, "ep_length": ep.length, "ep_discounted_cost": ep.discounted_cost,
-                   "episodes": ep.count, **{f"ep_cost_{a}": c for a, c in batch.agent_costs.items()}, **metrics,
-                   "time_rollout": t1 - t0, "time_update": t2 - t1,
-                   "steps_per_s": plan.steps_per_epoch / (t2 - t0), "wall_time": time.perf_counter() - wall}
+            step = run_epoch(collector, algorithm, policy.parameters(), plan.steps_per_env, epoch)
+            ep = step.batch.episodes
+            row = {**episode_columns(epoch, plan.steps_per_epoch, ep),
+                   **{f"ep_cost_{a}": c for a, c in step.batch.agent_costs.items()}, **step.metrics,
+                   **step.timing_columns(plan.steps_per_epoch, wall)}
             log.write(row)
             bar.update(epoch * plan.steps_per_epoch, f"ret {ep.ret:8.2f} cost {ep.cost:7.2f}")
             if epoch % train_cfg.checkpoint_every == 0 or epoch == plan.epochs:
