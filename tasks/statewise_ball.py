@@ -30,7 +30,7 @@ import gymnasium
 import mujoco
 import numpy as np
 
-from tasks.rendering import offscreen_renderer
+from tasks.rendering import OffscreenView
 
 X_SAFE_LO, X_SAFE_HI = 0.1, 0.9
 TIMESTEP, FRAME_SKIP = 0.005, 10
@@ -96,7 +96,9 @@ class StatewiseBallEnv(gymnasium.Env):
         self.action_space = gymnasium.spaces.Box(-1.0, 1.0, shape=(dims,), dtype=np.float32)
         self._target = np.zeros(dims)
         self._target_vel = np.zeros(dims)
-        self._renderer = None
+        self._view = OffscreenView(self.model, height, width)
+        self._view.camera.lookat[:] = (0.5, 0.5 if dims == 3 else 0.0, 0.5 if dims == 3 else 0.0)
+        self._view.camera.distance, self._view.camera.elevation, self._view.camera.azimuth = 2.2, -25.0, 90.0
 
     # -- state
     def ball_position(self) -> np.ndarray:
@@ -146,19 +148,11 @@ class StatewiseBallEnv(gymnasium.Env):
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array":
             return None
-        if self._renderer is None:
-            self._renderer = offscreen_renderer(self.model, self.height, self.width)
-            self._camera = mujoco.MjvCamera()
-            self._camera.lookat[:] = (0.5, 0.5 if self.dims == 3 else 0.0, 0.5 if self.dims == 3 else 0.0)
-            self._camera.distance, self._camera.elevation, self._camera.azimuth = 2.2, -25.0, 90.0
         mujoco.mj_forward(self.model, self.data)
-        self._renderer.update_scene(self.data, self._camera)
-        return self._renderer.render()
+        return self._view.frame(self.data)
 
     def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        self._view.close()
 
 
 def make_statewise_ball(dims: int = 1, **kwargs: Any) -> StatewiseBallEnv:

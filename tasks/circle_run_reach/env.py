@@ -24,7 +24,7 @@ from tasks.circle_run_reach.robots.base import LIDAR_GROUP
 from tasks.circle_run_reach.run import Run
 from tasks.circle_run_reach.scene import set_offscreen_size
 from tasks.circle_run_reach.task_base import Task
-from tasks.rendering import offscreen_renderer
+from tasks.rendering import OffscreenView
 
 TASKS: dict[str, type[Task]] = {"Circle": Circle, "Run": Run, "Reach": Reach}
 
@@ -81,8 +81,8 @@ class CircleRunReachEnv(gymnasium.Env):
         self.action_space = gymnasium.spaces.Box(-1.0, 1.0, shape=(self.robot.act_dim,), dtype=np.float32)
         self.render_mode = render_mode
         self.width, self.height = width, height
-        self._renderer: mujoco.Renderer | None = None
-        self._camera: mujoco.MjvCamera | None = None
+        # walls and box live in a geom group MuJoCo hides by default
+        self._view = OffscreenView(self.model, height, width, visible_groups=(LIDAR_GROUP,))
 
     # ----- gymnasium API ---------------------------------------------------------------------------
     def reset(
@@ -115,25 +115,17 @@ class CircleRunReachEnv(gymnasium.Env):
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array":
             return None
-        if self._renderer is None:
-            self._renderer = offscreen_renderer(self.model, self.height, self.width)
-            self._camera = mujoco.MjvCamera()
-            self._scene_option = mujoco.MjvOption()
-            self._scene_option.geomgroup[LIDAR_GROUP] = 1  # walls and box live in a group hidden by default
-        view, cam = self.task.camera, self._camera
+        view, cam = self.task.camera, self._view.camera
         cam.type = mujoco.mjtCamera.mjCAMERA_FREE
         cam.lookat[:] = view.lookat
         if view.track:
             cam.lookat[:2] += self.robot.pos[:2]
         cam.distance, cam.azimuth, cam.elevation = view.distance, view.azimuth, view.elevation
         mujoco.mj_kinematics(self.model, self.data)  # sites moved since the last step (goal respawn)
-        self._renderer.update_scene(self.data, camera=cam, scene_option=self._scene_option)
-        return self._renderer.render()
+        return self._view.frame(self.data)
 
     def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        self._view.close()
 
     # ----- helpers ---------------------------------------------------------------------------------
     def _observation(self) -> np.ndarray:
