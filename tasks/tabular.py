@@ -36,6 +36,7 @@ Each step's ``info`` has ``"cost"`` (Python float, ``C[s, a]``) and ``"state"`` 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -174,6 +175,10 @@ class TabularCMDPEnv(gymnasium.Env[np.ndarray, np.int64]):
     def __init__(self, cmdp: TabularCMDP) -> None:
         if not isinstance(cmdp, TabularCMDP):
             raise TypeError(f"cmdp must be a TabularCMDP, got {type(cmdp).__name__}")
+        self._bind(cmdp)
+
+    def _bind(self, cmdp: Any) -> None:
+        """Spaces and sampling tables of ``cmdp`` (anything with P [S, A, S], R [S, A], rho0 [S], gamma)."""
         self.cmdp = cmdp
         self.observation_space = spaces.Box(0.0, 1.0, shape=(cmdp.n_states,), dtype=np.float32)
         self.action_space = spaces.Discrete(cmdp.n_actions)
@@ -197,12 +202,16 @@ class TabularCMDPEnv(gymnasium.Env[np.ndarray, np.int64]):
         if not self.action_space.contains(action):
             raise ValueError(f"action={action!r} is not in Discrete({self.cmdp.n_actions})")
         s, a = self._state, int(action)
-        reward, cost = float(self.cmdp.R[s, a]), float(self.cmdp.C[s, a])
         # Draw s' and the termination coin every step so the random stream does not depend on the outcome.
         next_state = self._draw(self._cumulative_P[s, a])
         terminated = bool(self.np_random.random() >= self.cmdp.gamma)
         self._state = next_state
-        return self._eye[next_state].copy(), reward, terminated, False, {"cost": cost, "state": next_state}
+        info = {**self._costs(s, a), "state": next_state}
+        return self._eye[next_state].copy(), float(self.cmdp.R[s, a]), terminated, False, info
+
+    def _costs(self, s: int, a: int) -> dict[str, Any]:
+        """The step's cost entries of ``info``: ``cost``, C[s, a]."""
+        return {"cost": float(self.cmdp.C[s, a])}
 
 
 # --------------------------------------------------------------------------------------------------
@@ -392,21 +401,29 @@ INSTANCES = {"TinyCMDP-v0": tiny_cmdp, "SafeGridworld-v0": gridworld, "Garnet-v0
 EPISODE_CAPS = {"TinyCMDP-v0": 200, "SafeGridworld-v0": 500, "Garnet-v0": 200}
 
 
+def build_instance(instances: dict[str, Callable[..., Any]], instance: str, what: str, kwargs: dict[str, Any]) -> Any:
+    """``instances[instance](**kwargs)``; an unknown name is a ValueError naming it, ``what`` it is not, and the
+    valid names."""
+    if instance not in instances:
+        raise ValueError(f"instance={instance!r} is not {what}; valid: {sorted(instances)}")
+    return instances[instance](**kwargs)
+
+
+def register_instances(instances: dict[str, Any], episode_caps: dict[str, int], entry_point: str) -> None:
+    """Register each id of ``instances`` with gymnasium (ids already registered are left alone): the
+    ``entry_point`` ("module:function") called with ``instance=<id>`` and the builder's keyword arguments,
+    episodes capped at ``episode_caps[id]`` steps."""
+    for env_id in instances:
+        if env_id not in gymnasium.registry:
+            gymnasium.register(id=env_id, entry_point=entry_point, kwargs={"instance": env_id},
+                               max_episode_steps=episode_caps[env_id])
+
+
 def make_tabular_env(instance: str, **kwargs: Any) -> TabularCMDPEnv:
     """Gymnasium entry point: build the named instance with ``kwargs`` and wrap it in a TabularCMDPEnv."""
-    if instance not in INSTANCES:
-        raise ValueError(f"instance={instance!r} is not a tabular CMDP; valid: {sorted(INSTANCES)}")
-    return TabularCMDPEnv(INSTANCES[instance](**kwargs))
+    return TabularCMDPEnv(build_instance(INSTANCES, instance, "a tabular CMDP", kwargs))
 
 
 def register() -> None:
     """Register TinyCMDP-v0, SafeGridworld-v0 and Garnet-v0 (builder keyword arguments are forwarded)."""
-    for env_id in INSTANCES:
-        if env_id in gymnasium.registry:
-            continue
-        gymnasium.register(
-            id=env_id,
-            entry_point="tasks.tabular:make_tabular_env",
-            kwargs={"instance": env_id},
-            max_episode_steps=EPISODE_CAPS[env_id],
-        )
+    register_instances(INSTANCES, EPISODE_CAPS, "tasks.tabular:make_tabular_env")

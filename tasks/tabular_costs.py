@@ -25,11 +25,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-import gymnasium
 import numpy as np
-from gymnasium import spaces
 
-from tasks.tabular import TabularCMDP, sample_index
+from tasks.tabular import TabularCMDP, TabularCMDPEnv, build_instance, register_instances
 
 
 @dataclass(frozen=True, eq=False)
@@ -87,38 +85,18 @@ class MultiCostCMDP:
         return values[0][0], np.array([c for _, c in values])
 
 
-class MultiCostCMDPEnv(gymnasium.Env[np.ndarray, np.int64]):
-    """Samples a :class:`MultiCostCMDP` (one-hot observations, Discrete actions, as ``TabularCMDPEnv``)."""
-
-    metadata = {"render_modes": []}
+class MultiCostCMDPEnv(TabularCMDPEnv):
+    """Samples a :class:`MultiCostCMDP` as ``TabularCMDPEnv`` samples a TabularCMDP (one-hot observations,
+    Discrete actions, the same random stream); ``info`` holds each cost key's c_i(s, a) and ``cost``, their sum."""
 
     def __init__(self, cmdp: MultiCostCMDP) -> None:
-        self.cmdp = cmdp
-        self.observation_space = spaces.Box(0.0, 1.0, shape=(cmdp.n_states,), dtype=np.float32)
-        self.action_space = spaces.Discrete(cmdp.n_actions)
-        self._cumulative_P = np.cumsum(cmdp.P, axis=-1)
-        self._cumulative_rho0 = np.cumsum(cmdp.rho0)
-        self._eye = np.eye(cmdp.n_states, dtype=np.float32)
-        self._state: int | None = None
+        self._bind(cmdp)
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        super().reset(seed=seed)
-        self._state = sample_index(self.np_random, self._cumulative_rho0)
-        return self._eye[self._state].copy(), {"state": self._state}
-
-    def step(self, action):
-        if self._state is None:
-            raise RuntimeError("call reset() before step()")
-        if not self.action_space.contains(action):
-            raise ValueError(f"action={action!r} is not in Discrete({self.cmdp.n_actions})")
-        s, a = self._state, int(action)
+    def _costs(self, s: int, a: int) -> dict[str, Any]:
         costs = self.cmdp.C[:, s, a]
-        next_state = sample_index(self.np_random, self._cumulative_P[s, a])
-        terminated = bool(self.np_random.random() >= self.cmdp.gamma)
-        self._state = next_state
         info: dict[str, Any] = {key: float(c) for key, c in zip(self.cmdp.cost_keys, costs, strict=True)}
-        info.update(cost=float(costs.sum()), state=next_state)
-        return self._eye[next_state].copy(), float(self.cmdp.R[s, a]), terminated, False, info
+        info["cost"] = float(costs.sum())
+        return info
 
 
 def two_cost_fork(reward_a: float = 1.0, reward_b: float = 0.8, slow_reward: float = 0.3, stay: float = 0.9,
@@ -152,14 +130,9 @@ EPISODE_CAPS = {"TwoCostFork-v0": 200}
 
 def make_multi_cost_env(instance: str, **kwargs: Any) -> MultiCostCMDPEnv:
     """Gymnasium entry point: build the named instance with ``kwargs`` and wrap it in a MultiCostCMDPEnv."""
-    if instance not in INSTANCES:
-        raise ValueError(f"instance={instance!r} is not a multi-cost tabular CMDP; valid: {sorted(INSTANCES)}")
-    return MultiCostCMDPEnv(INSTANCES[instance](**kwargs))
+    return MultiCostCMDPEnv(build_instance(INSTANCES, instance, "a multi-cost tabular CMDP", kwargs))
 
 
 def register() -> None:
     """Register TwoCostFork-v0 (builder keyword arguments are forwarded)."""
-    for env_id in INSTANCES:
-        if env_id not in gymnasium.registry:
-            gymnasium.register(id=env_id, entry_point="tasks.tabular_costs:make_multi_cost_env",
-                               kwargs={"instance": env_id}, max_episode_steps=EPISODE_CAPS[env_id])
+    register_instances(INSTANCES, EPISODE_CAPS, "tasks.tabular_costs:make_multi_cost_env")
