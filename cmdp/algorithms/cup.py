@@ -39,12 +39,11 @@ from torch.distributions import Distribution, kl_divergence
 
 from cmdp.algorithms.base import Algorithm, constraint_columns, ppo_clip_loss
 from cmdp.algorithms.first_order import FirstOrderConfig, MinibatchOptimizer
-from cmdp.algorithms.focops import NU_UNITS, check_nu_units, nu_violation, standardized
+from cmdp.algorithms.focops import NU_UNITS, check_nu_settings, nu_multipliers, nu_violation, standardized
 from cmdp.batch import Batch
 from cmdp.config import TrainConfig, check_positive, setting
 from cmdp.errors import BadInputError
 from cmdp.policies import ActorCritic
-from cmdp.solvers.multipliers import CappedMultiplier, MultiplierVector
 from cmdp.surrogates.objectives import surrogate_values
 
 
@@ -63,10 +62,7 @@ class CUPConfig(FirstOrderConfig):
     def validate(self) -> None:
         FirstOrderConfig.validate(self)
         check_positive(self, "nu_lr", "nu_max", "cup_update_iters", "cup_target_kl")
-        check_nu_units(self.nu_units)
-        if not 0.0 <= self.nu_init <= self.nu_max:
-            raise BadInputError(f"bad value for nu_init: {self.nu_init!r}; valid: a number in [0, nu_max = "
-                                f"{self.nu_max!r}]")
+        check_nu_settings(self)
 
 
 def projection_coef(gamma: float, lam_c: float) -> float:
@@ -103,8 +99,7 @@ class CUP(Algorithm):
                                      target_kl=config.cup_target_kl, critic_lr=0.0, entropy_coef=0.0,
                                      kl_check_every=10)
         self.project = MinibatchOptimizer(agent, stage2, train)
-        self.nu = MultiplierVector(lambda: CappedMultiplier(config.nu_init, config.nu_lr, config.nu_max),
-                                   train.n_costs)
+        self.nu = nu_multipliers(config, train.n_costs)
 
     def update(self, batch: Batch) -> dict[str, float]:
         cfg, actor = self.config, self.agent.actor

@@ -59,6 +59,20 @@ def check_nu_units(units: str) -> None:
         raise choice_error("nu units", units, NU_UNITS)
 
 
+def check_nu_settings(config: Any) -> None:
+    """The nu settings FOCOPS and CUP share: ``nu_units`` one of NU_UNITS, ``nu_init`` in [0, ``nu_max``]."""
+    check_nu_units(config.nu_units)
+    if not 0.0 <= config.nu_init <= config.nu_max:
+        raise BadInputError(f"bad value for nu_init: {config.nu_init!r}; valid: a number in [0, nu_max = "
+                            f"{config.nu_max!r}]")
+
+
+def nu_multipliers(config: Any, m: int) -> MultiplierVector:
+    """One CappedMultiplier per constraint (m of them) from ``nu_init``, ``nu_lr`` and ``nu_max``: the nu_i of
+    FOCOPS and CUP."""
+    return MultiplierVector(lambda: CappedMultiplier(config.nu_init, config.nu_lr, config.nu_max), m)
+
+
 def nu_violation(batch: Batch, train: TrainConfig, units: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
     """(measured, limits), one entry per constraint, for the nu step. ``"episode"``: (J_c_i, d_i) in the run's
     cost form. ``"discounted"``: (c_i / (1 - gamma), 0) with c_i = (J_c_i - d_i) / T the per-step violation
@@ -89,10 +103,7 @@ class FOCOPSConfig(FirstOrderConfig):
     def validate(self) -> None:
         FirstOrderConfig.validate(self)
         check_positive(self, "focops_lambda", "focops_eta", "nu_lr", "nu_max")
-        check_nu_units(self.nu_units)
-        if not 0.0 <= self.nu_init <= self.nu_max:
-            raise BadInputError(f"bad value for nu_init: {self.nu_init!r}; valid: a number in [0, nu_max = "
-                                f"{self.nu_max!r}]")
+        check_nu_settings(self)
 
 
 def focops_loss(dist: Distribution, old_dist: Distribution, act: torch.Tensor, old_logp: torch.Tensor,
@@ -123,8 +134,7 @@ class FOCOPS(Algorithm):
     def __init__(self, agent: ActorCritic, config: FOCOPSConfig, train: TrainConfig) -> None:
         super().__init__(agent, config, train)
         self.learner = MinibatchOptimizer(agent, config, train)
-        self.nu = MultiplierVector(lambda: CappedMultiplier(config.nu_init, config.nu_lr, config.nu_max),
-                                   train.n_costs)
+        self.nu = nu_multipliers(config, train.n_costs)
 
     def update(self, batch: Batch) -> dict[str, float]:
         cfg, actor = self.config, self.agent.actor
