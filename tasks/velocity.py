@@ -53,6 +53,7 @@ How the v5 bases differ from SG's v4 bases (rewards are v5's stock ones unless s
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -61,7 +62,7 @@ from gymnasium.envs.registration import load_env_creator
 from gymnasium.utils import RecordConstructorArgs
 
 SpeedAxis = Literal["x", "xy"]
-CostForm = Literal["indicator", "speed"]
+VelocityForm = Literal["indicator", "speed"]
 # The per-step cost of a velocity task (its `form`): 1 above the threshold, or the speed itself. Not the
 # episode-cost measure of a run (cmdp.config.COST_FORMS, undiscounted or discounted).
 VELOCITY_COSTS: tuple[str, ...] = ("indicator", "speed")
@@ -136,7 +137,7 @@ class VelocityCost(gymnasium.Wrapper, RecordConstructorArgs):
     """
 
     def __init__(
-        self, env: gymnasium.Env, axis: SpeedAxis, form: CostForm, threshold: float | None = None
+        self, env: gymnasium.Env, axis: SpeedAxis, form: VelocityForm, threshold: float | None = None
     ) -> None:
         if axis not in SPEED_AXES:
             raise ValueError(f"axis={axis!r} is not a speed axis; valid: {SPEED_AXES}")
@@ -149,7 +150,7 @@ class VelocityCost(gymnasium.Wrapper, RecordConstructorArgs):
         RecordConstructorArgs.__init__(self, axis=axis, form=form, threshold=threshold)
         gymnasium.Wrapper.__init__(self, env)
         self.axis: SpeedAxis = axis
-        self.form: CostForm = form
+        self.form: VelocityForm = form
         self.threshold = threshold
 
     def step(self, action):
@@ -162,7 +163,7 @@ class VelocityCost(gymnasium.Wrapper, RecordConstructorArgs):
         return obs, reward, terminated, truncated, info
 
 
-def make_velocity_env(robot: str, form: CostForm, **base_kwargs: Any) -> VelocityCost:
+def make_velocity_env(robot: str, form: VelocityForm, **base_kwargs: Any) -> VelocityCost:
     """Build one task: the robot's v5 env (with our settings, overridable by ``base_kwargs``) plus its cost.
 
     Used as the gymnasium entry point of every id here; ``gymnasium.make`` adds the 1000-step time limit.
@@ -190,3 +191,16 @@ def register() -> None:
                 kwargs={"robot": robot, "form": form},
                 max_episode_steps=MAX_EPISODE_STEPS,
             )
+
+
+_RENAMED = {"COST_FORMS": ("VELOCITY_COSTS", VELOCITY_COSTS), "CostForm": ("VelocityForm", VelocityForm)}
+
+
+def __getattr__(name: str) -> Any:
+    """The old names COST_FORMS and CostForm (they clashed with the run's cost form, cmdp.config.COST_FORMS):
+    still importable, with a DeprecationWarning naming the new one."""
+    if name in _RENAMED:
+        new, value = _RENAMED[name]
+        warnings.warn(f"tasks.velocity.{name} is deprecated; use {new}", DeprecationWarning, stacklevel=2)
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -14,7 +14,9 @@ T * delta (see :mod:`cmdp.surrogates.units`). Subtracting mean(adv) makes the va
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 
@@ -75,6 +77,11 @@ def surrogate_values(actor: Actor, batch: Batch, adv: torch.Tensor | None = None
     return SurrogateValues(reward, cost, kl_value)
 
 
-# The old name (it also meant evaluating a run, cmdp.evaluate). Kept only so branches written against it still
-# import; use surrogate_values.
-evaluate = surrogate_values
+def __getattr__(name: str) -> Any:
+    """``evaluate``, the old name of :func:`surrogate_values` (it also meant evaluating a run, cmdp.evaluate):
+    still importable, with a DeprecationWarning."""
+    if name == "evaluate":
+        warnings.warn("cmdp.surrogates.objectives.evaluate is deprecated; use surrogate_values",
+                      DeprecationWarning, stacklevel=2)
+        return surrogate_values
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
