@@ -36,7 +36,7 @@ Each step's ``info`` has ``"cost"`` (Python float, ``C[s, a]``) and ``"state"`` 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -397,11 +397,13 @@ def garnet(
     return TabularCMDP(P=P, R=R, C=C, rho0=rho0, gamma=gamma, cost_limit=limit)
 
 
-INSTANCES = {"TinyCMDP-v0": tiny_cmdp, "SafeGridworld-v0": gridworld, "Garnet-v0": garnet}
+INSTANCES: dict[str, Callable[..., TabularCMDP]] = {
+    "TinyCMDP-v0": tiny_cmdp, "SafeGridworld-v0": gridworld, "Garnet-v0": garnet}
 EPISODE_CAPS = {"TinyCMDP-v0": 200, "SafeGridworld-v0": 500, "Garnet-v0": 200}
 
 
-def build_instance(instances: dict[str, Callable[..., Any]], instance: str, what: str, kwargs: dict[str, Any]) -> Any:
+def build_instance(instances: Mapping[str, Callable[..., Any]], instance: str, what: str,
+                   kwargs: dict[str, Any]) -> Any:
     """``instances[instance](**kwargs)``; an unknown name is a ValueError naming it, ``what`` it is not, and the
     valid names."""
     if instance not in instances:
@@ -409,7 +411,7 @@ def build_instance(instances: dict[str, Callable[..., Any]], instance: str, what
     return instances[instance](**kwargs)
 
 
-def register_instances(instances: dict[str, Any], episode_caps: dict[str, int], entry_point: str) -> None:
+def register_instances(instances: Mapping[str, Any], episode_caps: Mapping[str, int], entry_point: str) -> None:
     """Register each id of ``instances`` with gymnasium (ids already registered are left alone): the
     ``entry_point`` ("module:function") called with ``instance=<id>`` and the builder's keyword arguments,
     episodes capped at ``episode_caps[id]`` steps."""

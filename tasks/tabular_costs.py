@@ -62,13 +62,8 @@ class MultiCostCMDP:
                             ("gamma", first.gamma), ("cost_limits", limits), ("cost_names", names)):
             object.__setattr__(self, name, value)
 
-    @property
-    def n_states(self) -> int:
-        return self.P.shape[0]
-
-    @property
-    def n_actions(self) -> int:
-        return self.P.shape[1]
+    n_states = TabularCMDP.n_states  # S and A, read from P [S, A, S] as TabularCMDP reads them
+    n_actions = TabularCMDP.n_actions
 
     @property
     def cost_keys(self) -> tuple[str, ...]:
