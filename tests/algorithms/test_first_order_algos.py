@@ -78,7 +78,7 @@ def test_ppo_clip_loss_is_the_clipped_objective_by_hand():
     assert float(loss.detach()) == pytest.approx(0.05, abs=1e-12)
     loss.backward()
     np.testing.assert_allclose(new_logp.grad.numpy(), [0.0, -0.5 / 4, 1.1 / 4, 0.0], atol=1e-12)
-    assert float(ppo_clip_loss(0.6)(dist, mb)) == pytest.approx(-(1.5 + 0.5 - 1.1 - 0.7) / 4, abs=1e-12)
+    assert float(ppo_clip_loss(0.6)(dist, mb).detach()) == pytest.approx(-(1.5 + 0.5 - 1.1 - 0.7) / 4, abs=1e-12)
 
 
 def test_focops_loss_minimiser_is_the_papers_nonparametric_optimum():
