@@ -37,14 +37,13 @@ from typing import Any
 import torch
 from torch.distributions import Distribution, kl_divergence
 
-from cmdp.algorithms.base import Algorithm, clipped_surrogate_loss, constraint_columns
+from cmdp.algorithms.base import Algorithm, constraint_columns, ppo_clip_loss
 from cmdp.algorithms.first_order import FirstOrderConfig, MinibatchOptimizer
-from cmdp.algorithms.focops import NU_UNITS, CappedMultiplier, check_nu_units, nu_violation, standardized
+from cmdp.algorithms.focops import NU_UNITS, check_nu_settings, nu_multipliers, nu_violation, standardized
 from cmdp.batch import Batch
 from cmdp.config import TrainConfig, check_positive, setting
 from cmdp.errors import BadInputError
 from cmdp.policies import ActorCritic
-from cmdp.solvers.multipliers import MultiplierVector
 from cmdp.surrogates.objectives import surrogate_values
 
 
@@ -63,10 +62,7 @@ class CUPConfig(FirstOrderConfig):
     def validate(self) -> None:
         FirstOrderConfig.validate(self)
         check_positive(self, "nu_lr", "nu_max", "cup_update_iters", "cup_target_kl")
-        check_nu_units(self.nu_units)
-        if not 0.0 <= self.nu_init <= self.nu_max:
-            raise BadInputError(f"bad value for nu_init: {self.nu_init!r}; valid: a number in [0, nu_max = "
-                                f"{self.nu_max!r}]")
+        check_nu_settings(self)
 
 
 def projection_coef(gamma: float, lam_c: float) -> float:
@@ -103,15 +99,12 @@ class CUP(Algorithm):
                                      target_kl=config.cup_target_kl, critic_lr=0.0, entropy_coef=0.0,
                                      kl_check_every=10)
         self.project = MinibatchOptimizer(agent, stage2, train)
-        self.nu = MultiplierVector(lambda: CappedMultiplier(config.nu_init, config.nu_lr, config.nu_max),
-                                   train.n_costs)
+        self.nu = nu_multipliers(config, train.n_costs)
 
     def update(self, batch: Batch) -> dict[str, float]:
         cfg, actor = self.config, self.agent.actor
         nus = self.nu.update(*nu_violation(batch, self.train, cfg.nu_units))
-        clip = cfg.clip
-        stage1 = self.improve.run(
-            batch, lambda dist, mb: clipped_surrogate_loss(dist.log_prob(mb.act), mb.logp, mb.adv, clip))
+        stage1 = self.improve.run(batch, ppo_clip_loss(cfg.clip))
         mid = surrogate_values(actor, batch)
 
         with torch.no_grad():

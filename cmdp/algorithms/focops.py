@@ -48,7 +48,7 @@ from cmdp.batch import Batch
 from cmdp.config import TrainConfig, check_positive, setting
 from cmdp.errors import BadInputError, choice_error
 from cmdp.policies import ActorCritic
-from cmdp.solvers.multipliers import MultiplierVector, make_multiplier
+from cmdp.solvers.multipliers import CappedMultiplier, MultiplierVector
 from cmdp.surrogates.objectives import surrogate_values
 
 NU_UNITS = ("episode", "discounted")
@@ -57,6 +57,20 @@ NU_UNITS = ("episode", "discounted")
 def check_nu_units(units: str) -> None:
     if units not in NU_UNITS:
         raise choice_error("nu units", units, NU_UNITS)
+
+
+def check_nu_settings(config: Any) -> None:
+    """The nu settings FOCOPS and CUP share: ``nu_units`` one of NU_UNITS, ``nu_init`` in [0, ``nu_max``]."""
+    check_nu_units(config.nu_units)
+    if not 0.0 <= config.nu_init <= config.nu_max:
+        raise BadInputError(f"bad value for nu_init: {config.nu_init!r}; valid: a number in [0, nu_max = "
+                            f"{config.nu_max!r}]")
+
+
+def nu_multipliers(config: Any, m: int) -> MultiplierVector:
+    """One CappedMultiplier per constraint (m of them) from ``nu_init``, ``nu_lr`` and ``nu_max``: the nu_i of
+    FOCOPS and CUP."""
+    return MultiplierVector(lambda: CappedMultiplier(config.nu_init, config.nu_lr, config.nu_max), m)
 
 
 def nu_violation(batch: Batch, train: TrainConfig, units: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
@@ -89,10 +103,7 @@ class FOCOPSConfig(FirstOrderConfig):
     def validate(self) -> None:
         FirstOrderConfig.validate(self)
         check_positive(self, "focops_lambda", "focops_eta", "nu_lr", "nu_max")
-        check_nu_units(self.nu_units)
-        if not 0.0 <= self.nu_init <= self.nu_max:
-            raise BadInputError(f"bad value for nu_init: {self.nu_init!r}; valid: a number in [0, nu_max = "
-                                f"{self.nu_max!r}]")
+        check_nu_settings(self)
 
 
 def focops_loss(dist: Distribution, old_dist: Distribution, act: torch.Tensor, old_logp: torch.Tensor,
@@ -106,35 +117,6 @@ def focops_loss(dist: Distribution, old_dist: Distribution, act: torch.Tensor, o
     ratio = torch.exp(dist.log_prob(act) - old_logp)
     inside = (kl.detach() <= eta).to(kl.dtype)
     return ((kl - ratio * adv / lam) * inside).mean()
-
-
-class CappedMultiplier:
-    """A projected-gradient multiplier kept in [0, upper]: nu <- clip(nu + lr (J_c - d), 0, upper).
-
-    The cap applies to the multiplier's state, not only to the value read, so a long violation cannot wind it
-    up beyond ``upper``. Same interface as :mod:`cmdp.solvers.multipliers` (value, update, state_dict).
-    """
-
-    def __init__(self, init: float, lr: float, upper: float) -> None:
-        self.inner = make_multiplier("projected", init=min(init, upper), lr=lr)
-        self.upper = upper
-
-    @property
-    def value(self) -> float:
-        return self.inner.value
-
-    def update(self, ep_cost: float, cost_limit: float) -> float:
-        if self.inner.update(ep_cost, cost_limit) > self.upper:
-            state = self.inner.state_dict()
-            self.inner.load_state_dict({**state, "lam": self.upper})
-        return self.inner.value
-
-    def state_dict(self) -> dict[str, Any]:
-        return {"inner": self.inner.state_dict(), "upper": self.upper}
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.inner.load_state_dict(state["inner"])
-        self.upper = float(state["upper"])
 
 
 def standardized(x: torch.Tensor) -> torch.Tensor:
@@ -152,8 +134,7 @@ class FOCOPS(Algorithm):
     def __init__(self, agent: ActorCritic, config: FOCOPSConfig, train: TrainConfig) -> None:
         super().__init__(agent, config, train)
         self.learner = MinibatchOptimizer(agent, config, train)
-        self.nu = MultiplierVector(lambda: CappedMultiplier(config.nu_init, config.nu_lr, config.nu_max),
-                                   train.n_costs)
+        self.nu = nu_multipliers(config, train.n_costs)
 
     def update(self, batch: Batch) -> dict[str, float]:
         cfg, actor = self.config, self.agent.actor
