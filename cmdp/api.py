@@ -95,10 +95,13 @@ def load(run_dir: str | Path, epoch: int | None = None, trust_checkpoint: bool =
     if algorithm_class(train.algo).multi_agent:
         raise BadInputError(f"{str(run_dir)!r} is a multi-agent run ({train.algo} on {train.task}); valid: "
                             "cmdp.multi_agent.evaluate.load_team(run_dir) for its team policy, or `cmdp eval`")
-    found = dict(list_checkpoints(run_dir)) if epoch is not None else None
-    if found is not None and epoch not in found:
-        raise choice_error(f"checkpoint epoch of {str(run_dir)!r}", str(epoch), [str(e) for e in found])
-    latest = (epoch, found[epoch]) if found is not None else latest_checkpoint(run_dir)
+    if epoch is not None:
+        found = dict(list_checkpoints(run_dir))
+        if epoch not in found:
+            raise choice_error(f"checkpoint epoch of {str(run_dir)!r}", str(epoch), [str(e) for e in found])
+        latest: tuple[int, Path] | None = (epoch, found[epoch])
+    else:
+        latest = latest_checkpoint(run_dir)
     if latest is None:
         raise BadInputError(f"{str(run_dir)!r} has no checkpoint under checkpoints/")
     state = load_checkpoint(latest[1], trust=trust_checkpoint)
@@ -109,6 +112,7 @@ def load(run_dir: str | Path, epoch: int | None = None, trust_checkpoint: bool =
                               n_costs=train.n_costs)
     agent.load_state_dict(state["agent"])
     agent.eval()
+    assert isinstance(obs_space, gym.spaces.Box)  # make_actor_critic refused any other observation space
     normalizer = RunningNormalizer(obs_space.shape) if train.obs_normalize else IdentityNormalizer(obs_space.shape)
     normalizer.load_state_dict(state["normalizer"])
     return Policy(agent, normalizer, action_space, train, algo_config, latest[0], run_dir)

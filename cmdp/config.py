@@ -170,10 +170,8 @@ class TrainConfig:
             def plain(v: Any) -> Any:
                 return tuple(v) if isinstance(v, list) else v
 
-            def default(f: dataclasses.Field) -> Any:
-                return f.default_factory() if f.default is dataclasses.MISSING else f.default  # type: ignore[misc]
             changed = [f.name for f in dataclasses.fields(self) if f.name.startswith("safety_")
-                       and f.name != "safety_layer" and plain(getattr(self, f.name)) != plain(default(f))]
+                       and f.name != "safety_layer" and plain(getattr(self, f.name)) != plain(field_default(f))]
             if changed:
                 flags = ", ".join("--" + name.replace("_", "-") for name in changed)
                 raise BadInputError(f"bad settings {flags}: they configure the safety layer, which is off; "
@@ -274,10 +272,19 @@ def field_choices(f: dataclasses.Field) -> tuple[str, ...] | None:
     return tuple(choices) if choices is not None else None
 
 
-def _default_text(f: dataclasses.Field) -> str:
+def field_default(f: dataclasses.Field[Any]) -> Any:
+    """The value a dataclass field takes when none is given: its default, or a fresh one from its factory."""
+    if f.default is not dataclasses.MISSING:
+        return f.default
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    raise TypeError(f"field {f.name!r} has no default")
+
+
+def _default_text(f: dataclasses.Field[Any]) -> str:
     if f.metadata.get("default_text"):
         return str(f.metadata["default_text"])
-    default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[misc]
+    default = field_default(f)
     if isinstance(default, tuple):
         return ",".join(str(v) for v in default)
     return repr(default) if default == "" else str(default)
@@ -309,7 +316,8 @@ def add_dataclass_flags(parser: argparse.ArgumentParser, cls: type, skip: tuple[
         if kind is bool:
             group.add_argument(flag, action=argparse.BooleanOptionalAction, **options)
             continue
-        parse = {int: parse_int, float: float}.get(kind, parse_int_tuple if kind == tuple[int, ...] else str)
+        parsers: dict[Any, Callable[[str], Any]] = {int: parse_int, float: float}
+        parse = parsers.get(kind, parse_int_tuple if kind == tuple[int, ...] else str)
         if kind == LIMITS:
             parse = parse_limits
         group.add_argument(flag, type=parse, choices=valid, **options)
@@ -379,7 +387,10 @@ def load_config_file(path: str | Path) -> dict[str, Any]:
 
 
 def to_dict(config: object) -> dict[str, Any]:
-    out = dataclasses.asdict(config)  # type: ignore[arg-type]
+    """A config dataclass instance as JSON-ready values (tuples as lists)."""
+    if not dataclasses.is_dataclass(config) or isinstance(config, type):
+        raise TypeError(f"to_dict needs a dataclass instance, got {config!r}")
+    out = dataclasses.asdict(config)
     return {k: list(v) if isinstance(v, tuple) else v for k, v in out.items()}
 
 

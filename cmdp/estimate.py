@@ -161,23 +161,21 @@ def estimate_text(cells: list[Cell], probes: list[Probe], workers: int) -> tuple
     by_key = {p.key: p for p in probes}
     steps = [remaining_steps(c) for c in cells]
     seconds = [cell_seconds(c, by_key[cell_key(c)], s) for c, s in zip(cells, steps, strict=True)]
-    rows = []
+    width = max((len(f"{p.algo} {p.task} {p.solver}") for p in probes), default=10)
+    lines = [f"{'algo task solver':<{width}}  steps/s  rollout  start-up  runs to go  time to go (1 worker)"]
+    rows: list[dict[str, object]] = []
     for probe in probes:
         mine = [i for i, c in enumerate(cells) if cell_key(c) == probe.key]
-        rows.append({"algo": probe.algo, "task": probe.task, "solver": probe.solver,
-                     "steps_per_s": round(probe.steps_per_s, 1),
-                     "rollout_share": round(probe.rollout_s_per_step * probe.steps_per_s, 3),
-                     "startup_s": round(probe.startup_s, 1), "runs": len(mine),
-                     "runs_to_go": sum(steps[i] > 0 for i in mine),
-                     "steps_to_go": sum(steps[i] for i in mine),
-                     "seconds_to_go": round(sum(seconds[i] for i in mine), 1)})
-    width = max(len(f"{r['algo']} {r['task']} {r['solver']}") for r in rows) if rows else 10
-    lines = [f"{'algo task solver':<{width}}  steps/s  rollout  start-up  runs to go  time to go (1 worker)"]
-    for r in rows:
-        label = f"{r['algo']} {r['task']} {r['solver']}"
-        lines.append(f"{label:<{width}}  {r['steps_per_s']:7.0f}  {r['rollout_share']:7.0%}  "
-                     f"{r['startup_s']:6.1f} s  {r['runs_to_go']:4d}/{r['runs']:<4d}  "
-                     f"{_hours(float(r['seconds_to_go']))}")
+        steps_per_s, rollout_share = round(probe.steps_per_s, 1), round(probe.rollout_s_per_step * probe.steps_per_s, 3)
+        startup_s, runs_to_go = round(probe.startup_s, 1), sum(steps[i] > 0 for i in mine)
+        seconds_to_go = round(sum(seconds[i] for i in mine), 1)
+        rows.append({"algo": probe.algo, "task": probe.task, "solver": probe.solver, "steps_per_s": steps_per_s,
+                     "rollout_share": rollout_share, "startup_s": startup_s, "runs": len(mine),
+                     "runs_to_go": runs_to_go, "steps_to_go": sum(steps[i] for i in mine),
+                     "seconds_to_go": seconds_to_go})
+        label = f"{probe.algo} {probe.task} {probe.solver}"
+        lines.append(f"{label:<{width}}  {steps_per_s:7.0f}  {rollout_share:7.0%}  "
+                     f"{startup_s:6.1f} s  {runs_to_go:4d}/{len(mine):<4d}  {_hours(seconds_to_go)}")
     total = sum(seconds)
     lines += ["", f"cells: {len(cells)}, to go: {sum(s > 0 for s in steps)} ({sum(steps)} steps); "
               f"CPU time to go: {_hours(total)}"]
@@ -187,8 +185,8 @@ def estimate_text(cells: list[Cell], probes: list[Probe], workers: int) -> tuple
                      f"{_hours(pool_makespan(seconds, count))}{mark}")
     lines.append(f"per task (a part to run with --tasks T), with {workers} worker{'s' if workers > 1 else ''}:")
     for task in dict.fromkeys(c.task for c in cells):
-        mine = [sec for c, sec in zip(cells, seconds, strict=True) if c.task == task]
-        lines.append(f"  {task}: CPU {_hours(sum(mine))}, wall {_hours(pool_makespan(mine, workers))}")
+        task_seconds = [sec for c, sec in zip(cells, seconds, strict=True) if c.task == task]
+        lines.append(f"  {task}: CPU {_hours(sum(task_seconds))}, wall {_hours(pool_makespan(task_seconds, workers))}")
     lines.append("(each worker on a core of its own; other load on the machine slows every run)")
     return "\n".join(lines), rows
 

@@ -7,12 +7,15 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import numpy.typing as npt
 import torch
+from torch.distributions import Categorical
 
 import tasks  # noqa: F401
 from cmdp.api import load
 from cmdp.envs import make_env
 from cmdp.errors import BadInputError
+from cmdp.policies import Actor
 from cmdp.user_task import is_entry_point
 
 
@@ -78,9 +81,15 @@ def record(out: str | Path, run_dir: str | Path | None = None, task: str | None 
     env = policy.make_env(**render) if policy and task == policy.config.task else make_env(task, **render)
     env.action_space.seed(seed)
     obs, _ = env.reset(seed=seed)
-    frames = []
+    frames: list[np.ndarray] = []
     for _ in range(steps):
-        frames.append(env.render())
+        frame = env.render()
+        if not isinstance(frame, np.ndarray) or frame.ndim != 3:
+            env.close()
+            raise BadInputError(f"task {task!r} does not render: render() gave {type(frame).__name__}, not an "
+                                "[H, W, 3] frame; valid: a task that renders rgb_array frames (the registered "
+                                "tasks, or a module.path:callable whose env's render() gives one)")
+        frames.append(frame)
         action = policy.act(obs) if policy else env.action_space.sample()
         obs, _, term, trunc, _ = env.step(action)
         if term or trunc:
@@ -104,16 +113,19 @@ def write_video(out: str | Path, frames: list[np.ndarray], fps: int = 30) -> Pat
 
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
+    images: list[npt.ArrayLike] = list(frames)
     if out.suffix == ".gif":
-        imageio.mimsave(out, frames, duration=1000 / fps, loop=0)
+        imageio.mimsave(out, images, duration=1000 / fps, loop=0)
     else:
-        imageio.mimsave(out, frames, fps=fps)
+        imageio.mimsave(out, images, fps=fps)
     return out
 
 
-def tabular_policy(actor: torch.nn.Module, n_states: int) -> np.ndarray:
+def tabular_policy(actor: Actor, n_states: int) -> np.ndarray:
     """The action probabilities ``[S, A]`` of a categorical actor on the one-hot states of a tabular CMDP, for
     exact scoring with ``cmdp.solvers.evaluate_policy``. (Observation normalisation must be off.)"""
     with torch.no_grad():
-        logits = actor.distribution(torch.eye(n_states)).logits.double()
-        return torch.softmax(logits, dim=-1).numpy()
+        dist = actor.distribution(torch.eye(n_states))
+        if not isinstance(dist, Categorical):
+            raise TypeError(f"tabular_policy needs a categorical actor, got {type(actor).__name__}")
+        return torch.softmax(dist.logits.double(), dim=-1).numpy()

@@ -20,6 +20,7 @@ lets each cost surrogate rise by at most max(-c_i, 0); ``multiplier`` logs sum_i
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -42,8 +43,8 @@ from cmdp.surrogates import NaturalDirections, SurrogateData, pcpo_problem
 
 @dataclass
 class PCPOConfig(SecondOrderConfig):
-    projection: str = setting("kl", "metric of the projection onto the cost constraint: kl (L = H) or l2 (L = I)",
-                              choices=PCPO_METRICS)
+    projection: Literal["kl", "l2"] = setting(
+        "kl", "metric of the projection onto the cost constraint: kl (L = H) or l2 (L = I)", choices=PCPO_METRICS)
 
     def validate(self) -> None:
         super().validate()

@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import torch
 
 from cmdp.algorithms.base import Algorithm
+from cmdp.errors import BadInputError
 from cmdp.multi_agent.critics import AgentCritics
 from cmdp.multi_agent.policy import MultiAgentPolicy
 from cmdp.multi_agent.sampler import MultiAgentBatch
@@ -53,3 +54,13 @@ class MultiAgentAlgorithm(Algorithm):
 def per_agent(metrics: dict[str, dict[str, Any]], keys: tuple[str, ...]) -> dict[str, Any]:
     """Columns ``<key>_<agent>`` from {agent: {key: value}}."""
     return {f"{key}_{agent}": values[key] for agent, values in metrics.items() for key in keys if key in values}
+
+
+def multi_agent_class(name: str) -> type[MultiAgentAlgorithm]:
+    """The class behind a multi-agent algorithm name (:func:`cmdp.algorithms.algorithm_class`, narrowed)."""
+    from cmdp.algorithms import algorithm_class
+
+    cls = algorithm_class(name)
+    if not issubclass(cls, MultiAgentAlgorithm):
+        raise BadInputError(f"{name!r} is a single-agent algorithm; valid: a multi-agent one")
+    return cls

@@ -11,10 +11,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from cmdp.algorithms import algorithm_class
 from cmdp.checkpoint import latest_checkpoint, load_checkpoint
 from cmdp.config import TrainConfig
 from cmdp.errors import BadInputError
+from cmdp.multi_agent.algorithm import multi_agent_class
 from cmdp.multi_agent.envs import agent_costs, make_parallel_env
 from cmdp.multi_agent.policy import MultiAgentPolicy, make_multi_agent_policy
 from cmdp.multi_agent.trainer import make_normalizers
@@ -56,7 +56,7 @@ def load_team(run_dir: str | Path, trust_checkpoint: bool = False) -> TeamPolicy
         raise BadInputError(f"{str(run_dir)!r} has no checkpoint under checkpoints/")
     state = load_checkpoint(latest[1], trust=trust_checkpoint)
     env = make_parallel_env(train.task, **train.env_kwargs())
-    cls = algorithm_class(train.algo)
+    cls = multi_agent_class(train.algo)
     policy = make_multi_agent_policy(env, train.hidden, train.activation, train.log_std_init, cls.critic_input,
                                      getattr(algo_config, "share_actors", False))
     policy.load_state_dict(state["agent"])

@@ -8,14 +8,14 @@ sharing; it needs identical observation and action spaces); critics stay per age
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import torch
 from torch import nn
 
 from cmdp.errors import BadInputError
-from cmdp.policies import ActorCritic, Critic, make_actor_critic
+from cmdp.policies import Actor, ActorCritic, Critic, make_actor_critic
 
 CRITIC_INPUTS = ("obs", "state")
 
@@ -31,13 +31,14 @@ class MultiAgentPolicy(nn.Module):
         self.shared_actor = shared_actor
 
     def __getitem__(self, agent: str) -> ActorCritic:
-        return self.members[agent]
+        # nn.ModuleDict is typed as holding any Module; this one holds the ActorCritics given to __init__.
+        return cast(ActorCritic, self.members[agent])
 
-    def distinct_actors(self) -> list[tuple[list[str], nn.Module]]:
+    def distinct_actors(self) -> list[tuple[list[str], Actor]]:
         """(agents, actor) for each distinct actor: one entry per agent, or one for all when shared."""
         if self.shared_actor:
-            return [(self.agents, self.members[self.agents[0]].actor)]
-        return [([a], self.members[a].actor) for a in self.agents]
+            return [(self.agents, self[self.agents[0]].actor)]
+        return [([a], self[a].actor) for a in self.agents]
 
 
 def make_multi_agent_policy(env: Any, hidden: tuple[int, ...], activation: str, log_std_init: float,

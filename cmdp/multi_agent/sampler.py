@@ -98,20 +98,21 @@ class MultiAgentCollector:
         if self.critic_stack is not None:
             out = self.critic_stack.forward(torch.from_numpy(state_n))[:, :, 0].numpy()  # [2 n, B]: r0, c0, r1, ..
             return out.reshape(len(self.agents), 2, -1).transpose(1, 0, 2)
-        out = []
+        per_agent = []
         for agent in self.agents:
             x = torch.from_numpy(self._critic_input(agent, obs_n, state_n))
             v, vc = self.policy[agent].values(x)
-            out.append(np.stack([v.numpy(), vc.numpy()]))
-        return np.stack(out, axis=1)
+            per_agent.append(np.stack([v.numpy(), vc.numpy()]))
+        return np.stack(per_agent, axis=1)
 
     def collect(self, steps_per_env: int) -> MultiAgentBatch:
         """Run ``steps_per_env`` steps in every env (``steps_per_env * num_envs`` samples per agent)."""
         T, E, agents, n = steps_per_env, self.num_envs, self.agents, len(self.agents)
         if self.critic_stack is not None:
             self.critic_stack.pack()
-        obs_buf = {a: [] for a in agents}
-        state_buf, act_buf = [], {a: [] for a in agents}
+        obs_buf: dict[str, list[np.ndarray]] = {a: [] for a in agents}
+        state_buf: list[np.ndarray] = []
+        act_buf: dict[str, list[torch.Tensor]] = {a: [] for a in agents}
         logp = np.zeros((T, E, n))
         rew, cost = np.zeros((T, E, n)), np.zeros((T, E, n))
         val = np.zeros((2, T, E, n))

@@ -28,6 +28,7 @@ import torch
 from cmdp.algorithms.second_order import ProposedStep, SolveOutcome, line_search
 from cmdp.batch import Batch
 from cmdp.config import TrainConfig
+from cmdp.errors import BadInputError
 from cmdp.multi_agent.algorithm import MultiAgentAlgorithm, per_agent
 from cmdp.multi_agent.policy import MultiAgentPolicy
 from cmdp.multi_agent.sampler import MultiAgentBatch
@@ -67,7 +68,7 @@ def agent_step(member: ActorCritic, data: Batch, constraint: ConstraintValue, co
     proposal: ProposedStep = propose(sd, directions)
     outcome = proposal.outcome or SolveOutcome(None, "", NAN, "", 0.0)
     solver = (proposal.case, outcome.time, outcome.backend, outcome.disagreement)
-    if proposal.x is None:
+    if proposal.x is None or proposal.acceptance is None:  # a proposal with a step always has its rule
         record = UpdateRecord(NO_PREDICTION, NOT_MEASURED, SurrogateValues(0.0, 0.0, 0.0), 0, False, 0.0, "",
                               *solver, outcome.skip_reason or proposal.case, proposal.multiplier)
     else:
@@ -98,6 +99,9 @@ class SequentialTrustRegion(MultiAgentAlgorithm):
 
     def update_actors(self, batch: MultiAgentBatch) -> dict[str, Any]:
         train = self.train
+        if isinstance(train.cost_limit, tuple):  # the team constraint is one: its summed cost
+            raise BadInputError(f"bad value for cost_limit: {train.cost_limit}; valid: one number for a "
+                                "multi-agent algorithm")
         team = constraint_value(batch.episodes, train.cost_limit, train.cost_form, train.gamma)
         weights = SequentialWeights(len(batch))
         results, spent = {}, 0.0

@@ -13,17 +13,22 @@ on the stepping path, the same numbers as the torch forward to float rounding.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import torch
 from torch import nn
 
-ACTIVATIONS = {"tanh": (torch.tanh, np.tanh), "relu": (torch.relu, lambda v: np.maximum(v, 0.0))}
+ACTIVATIONS: dict[str, tuple[Callable[[torch.Tensor], torch.Tensor], Callable[[np.ndarray], np.ndarray]]] = {
+    "tanh": (torch.tanh, np.tanh), "relu": (torch.relu, lambda v: np.maximum(v, 0.0))}
 
 
 class ConstraintModel(nn.Module):
     """M independent MLPs obs [B, obs_dim] -> G [B, M, k] (row i is g_i(s)'), with fixed input normalisation
     (the mean and std of the pre-training observations)."""
+
+    obs_mean: torch.Tensor  # buffers [obs_dim]
+    obs_std: torch.Tensor
 
     def __init__(self, obs_dim: int, act_dim: int, n_constraints: int, hidden: tuple[int, ...] = (32, 32),
                  activation: str = "tanh") -> None:
@@ -61,23 +66,24 @@ class ConstraintModel(nn.Module):
         """c(s') predicted [B, M] from obs [B, obs_dim], c(s) [B, M] and actions [B, k]."""
         return c + torch.einsum("bmk,bk->bm", self(obs), act)
 
-    def refresh_numpy(self) -> None:
-        """Copy the weights to float64 numpy for :meth:`numpy_forward` (call after training or loading)."""
+    def refresh_numpy(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Copy the weights to float64 numpy for :meth:`numpy_forward` (call after training or loading); returns
+        the (W, b) per layer."""
         self._numpy = [(W.detach().double().numpy().copy(), b.detach().double().numpy().copy())
                        for W, b in zip(self.weights, self.biases, strict=True)]
         self._np_mean = self.obs_mean.double().numpy().copy()
         self._np_std = self.obs_std.double().numpy().copy()
+        return self._numpy
 
     def numpy_forward(self, obs: np.ndarray) -> np.ndarray:
         """G [B, M, k] for obs [B, obs_dim] in numpy float64 (the wrapper's per-step path)."""
-        if self._numpy is None:
-            self.refresh_numpy()
+        layers = self._numpy if self._numpy is not None else self.refresh_numpy()
         act = ACTIVATIONS[self.activation][1]
         x = (np.asarray(obs, dtype=np.float64) - self._np_mean) / self._np_std
         x = np.broadcast_to(x, (self.n_constraints, *x.shape))
-        for j, (W, b) in enumerate(self._numpy):
+        for j, (W, b) in enumerate(layers):
             x = x @ W + b
-            if j < len(self._numpy) - 1:
+            if j < len(layers) - 1:
                 x = act(x)
         return x.transpose(1, 0, 2)
 

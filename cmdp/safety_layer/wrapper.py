@@ -14,14 +14,14 @@ logs them per epoch).
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
 
 from cmdp.errors import BadInputError
 from cmdp.safety_layer.model import ConstraintModel
-from cmdp.solvers import ActionProjectionProblem, solve_action_projection
+from cmdp.solvers import ActionProjection, ActionProjectionProblem, solve_action_projection
 
 CONSTRAINT_KEY = "constraint_values"
 
@@ -66,9 +66,9 @@ class SafetyLayer(gym.Wrapper):
         self._remember(obs, info)
         return obs, info
 
-    def project(self, action: np.ndarray) -> tuple[np.ndarray, Any]:
+    def project(self, action: np.ndarray) -> tuple[np.ndarray, ActionProjection]:
         """(a' [k], the ActionProjection) for the policy's action at the current state."""
-        if self._obs is None:
+        if self._obs is None or self._c is None:  # _remember sets both
             raise RuntimeError("step() before reset()")
         mu = np.clip(np.asarray(action, dtype=np.float64).reshape(1, -1), self.low, self.high)
         G = self.model.numpy_forward(self._obs[None])  # [1, M, k]
@@ -78,7 +78,7 @@ class SafetyLayer(gym.Wrapper):
         # In the box, also when the rows contradicted each other (the least-violation point relaxes every row).
         return np.clip(answer.x[0], self.low, self.high), answer
 
-    def step(self, action: np.ndarray) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+    def step(self, action: np.ndarray) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         safe, answer = self.project(action)
         shift = float(np.linalg.norm(safe - np.asarray(action, dtype=np.float64).reshape(-1)))
         status = answer.status[0]

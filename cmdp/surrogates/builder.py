@@ -12,6 +12,7 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import torch
@@ -94,10 +95,10 @@ def build_surrogates(actor: Actor, batch: Batch, constraint: ConstraintValue | S
         b = torch.stack(rows_b)
     else:
         b = flat_grad((ratio * batch.adv_c).mean(), params)
-    g, b = (distributed.weighted_mean(t, weight).detach().to(torch.float64).numpy() for t in (g, b))
+    g_avg, b_avg = (distributed.weighted_mean(t, weight).detach().to(torch.float64).numpy() for t in (g, b))
     obs, old = (batch.obs, batch.old_params) if rows is None else (batch.obs[rows], batch.old_params[rows])
     fvp = FisherVectorProduct(actor, obs, old, damping)
-    return SurrogateData(g, b, constraints[0], fvp, time.perf_counter() - start, constraints)
+    return SurrogateData(g_avg, b_avg, constraints[0], fvp, time.perf_counter() - start, constraints)
 
 
 @dataclass(frozen=True)
@@ -141,23 +142,23 @@ def cpo_problem(data: SurrogateData, delta: float, directions: NaturalDirections
 
     Reduced form with ``directions`` (H the Fisher-vector product), dense form with ``H`` ``[n, n]``.
     """
-    if (directions is None) == (H is None):
-        raise ValueError("give either directions (reduced form) or a dense H, not both or neither")
-    if H is not None:
+    if H is not None and directions is None:
         return CPOProblem(g=data.g, b=data.b, c=data.c, delta=delta, H=H)
+    if directions is None or H is not None:  # neither, or both
+        raise ValueError("give either directions (reduced form) or a dense H, not both or neither")
     if directions.w is None:
         raise ValueError("the reduced CPO problem needs H^-1 b: call natural_directions(with_cost=True)")
     return CPOProblem(g=data.g, b=data.b, c=data.c, delta=delta, H=data.fvp.numpy, Hinv_g=directions.v,
                       Hinv_b=directions.w)
 
 
-def pcpo_problem(data: SurrogateData, delta: float, metric: str, directions: NaturalDirections | None = None,
-                 H: np.ndarray | None = None) -> PCPOProblem:
+def pcpo_problem(data: SurrogateData, delta: float, metric: Literal["kl", "l2"],
+                 directions: NaturalDirections | None = None, H: np.ndarray | None = None) -> PCPOProblem:
     """The PCPO step: x_r = sqrt(2 delta / g'H^-1 g) H^-1 g projected onto b.x + c <= 0 in metric "kl" (L = H)
     or "l2" (L = I). Reduced form with ``directions``, dense form with ``H`` ``[n, n]``."""
-    if (directions is None) == (H is None):
-        raise ValueError("give either directions (reduced form) or a dense H, not both or neither")
-    if H is not None:
+    if H is not None and directions is None:
         return PCPOProblem(g=data.g, b=data.b, c=data.c, delta=delta, H=H, metric=metric)
+    if directions is None or H is not None:  # neither, or both
+        raise ValueError("give either directions (reduced form) or a dense H, not both or neither")
     return PCPOProblem(g=data.g, b=data.b, c=data.c, delta=delta, H=data.fvp.numpy, metric=metric,
                        Hinv_g=directions.v, Hinv_b=directions.w)

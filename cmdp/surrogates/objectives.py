@@ -65,14 +65,14 @@ def surrogate_values(actor: Actor, batch: Batch, adv: torch.Tensor | None = None
     kl = mean_kl(actor.distribution_from_params(batch.old_params), dist)
     reward = (ratio * adv).mean() - adv.mean()
     if batch.adv_c.ndim == 2:  # m constraints: one cost surrogate per column
-        costs = (ratio[:, None] * batch.adv_c).mean(0) - batch.adv_c.mean(0)
-        reward, *costs, kl_value = distributed.weighted_mean(
-            torch.cat([reward[None], costs, kl[None]]), float(len(batch))).tolist()
-        return SurrogateValues(reward, sum(costs), kl_value, tuple(costs))
+        per_cost = (ratio[:, None] * batch.adv_c).mean(0) - batch.adv_c.mean(0)
+        reward_value, *cost_values, kl_value = distributed.weighted_mean(
+            torch.cat([reward[None], per_cost, kl[None]]), float(len(batch))).tolist()
+        return SurrogateValues(reward_value, sum(cost_values), kl_value, tuple(cost_values))
     cost = (ratio * batch.adv_c).mean() - batch.adv_c.mean()
     values = torch.stack([reward, cost, kl])
-    reward, cost, kl_value = distributed.weighted_mean(values, float(len(batch))).tolist()
-    return SurrogateValues(reward, cost, kl_value)
+    reward_value, cost_value, kl_value = distributed.weighted_mean(values, float(len(batch))).tolist()
+    return SurrogateValues(reward_value, cost_value, kl_value)
 
 
 # The old name (it also meant evaluating a run, cmdp.evaluate). Kept only so branches written against it still

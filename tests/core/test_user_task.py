@@ -43,6 +43,15 @@ NO_COST_ENV = textwrap.dedent('''
         return Silent()
 
 
+    class Unrendered(Silent):
+        def render(self):
+            return None  # as a gymnasium env made without a render_mode does
+
+
+    def make_unrendered():
+        return Unrendered()
+
+
     def not_an_env():
         return 42
 ''')
@@ -135,3 +144,14 @@ def test_resolver_returns_what_the_callable_builds(user_modules):
     assert is_entry_point("a.b:c") and not is_entry_point("TinyCMDP-v0") and not is_entry_point(":x")
     with pytest.raises(BadInputError):
         build("silent_env:make", size=3)
+
+
+def test_render_refuses_a_task_that_gives_no_frame(user_modules, tmp_path, capsys):
+    """``cmdp render --task module:callable`` of an env whose render() gives None is refused (exit 2, naming the
+    task and what renders) and no video is written. Catches frames of None reaching the video writer (an
+    imageio traceback, exit 1), which mypy found: env.render() may return None or a list."""
+    gif = tmp_path / "x.gif"
+    assert main(["render", "--task", "silent_env:make_unrendered", "--steps", "3", "--out", str(gif)]) == 2
+    err = capsys.readouterr().err
+    assert "does not render" in err and "silent_env:make_unrendered" in err
+    assert not gif.exists()
