@@ -12,6 +12,7 @@ import argparse
 import json
 import os
 from pathlib import Path
+from typing import Any
 
 from cmdp import distributed
 from cmdp.algorithms import ALGORITHMS, algorithm_class, check_configs, solver_algorithms, solver_settings_error
@@ -87,7 +88,8 @@ def configs_from_args(args: argparse.Namespace) -> tuple[TrainConfig, object]:
     if solver_flags and not algorithm_class(args._algo).uses_solver:  # even a flag repeating the default
         raise solver_settings_error(args._algo, solver_flags)
     file_train, file_algo = split_config(load_config_file(args.config)) if args.config else ({}, {})
-    saved_train, saved_algo = {}, {}
+    saved_train: dict[str, Any] = {}
+    saved_algo: dict[str, Any] = {}
     if args.resume:
         out = cli_train.get("out") or file_train.get("out")
         if not out:

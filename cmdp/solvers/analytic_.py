@@ -33,6 +33,7 @@ recovery step itself): infeasible, recovery step x = -sqrt(2 delta/s) w.
 from __future__ import annotations
 
 import math
+from typing import SupportsInt
 
 import numpy as np
 
@@ -166,6 +167,8 @@ class AnalyticBackend(Backend):
         if unknown:
             raise ValueError(f"unknown analytic action-projection options {unknown}; valid: ['max_iter']")
         max_iter = options.get("max_iter")
+        if max_iter is not None and not isinstance(max_iter, SupportsInt):
+            raise ValueError(f"max_iter must be an integer, got {max_iter!r}")
         x, nu, relax, infeasible, converged = project_exact(mu, G, h, None if max_iter is None else int(max_iter))
         status = tuple("active-set" if c else "active-set: iteration limit" for c in converged)
         return ActionAnswer(x, nu, relax, infeasible, converged, status)

@@ -77,7 +77,7 @@ def _flow_matrix(P: np.ndarray, gamma: float) -> sp.csr_matrix:
 
 def evaluate_policy(
     P: np.ndarray, R: np.ndarray, C: np.ndarray, rho0: np.ndarray, gamma: float, policy: np.ndarray
-) -> tuple[float, float]:
+) -> tuple[float, float | np.ndarray]:
     """Exact discounted (reward_return, cost_return) of a stochastic policy (S, A) from rho0.
 
     V = (I - gamma P_pi)^-1 r_pi by a dense linear solve; returns rho0 . V for rewards and costs (a C of shape
@@ -180,6 +180,8 @@ def solve_cmdp_lp(
         )
     if problem.status != cp.OPTIMAL:
         raise RuntimeError(f"the CMDP linear program was not solved: {name} status {problem.status!r}")
+    if mu.value is None:  # cvxpy sets it at an optimal status
+        raise RuntimeError(f"the CMDP linear program gave no occupancy: {name} status {problem.status!r}")
     occupancy = np.maximum(mu.value, 0.0).reshape(S, A)
     visits = occupancy.sum(axis=1, keepdims=True)
     # A state's visitation is at least rho0(s) > 0 or a positive multiple of its inflow; below 1e-12 of the

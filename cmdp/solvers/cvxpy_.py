@@ -18,7 +18,7 @@ import numpy as np
 
 from cmdp.solvers.active_set import relaxed_bound
 from cmdp.solvers.reduction import Metric, ProjectionCoords, TrustRegionCoords
-from cmdp.solvers.registry import Backend, Primitive, register_backend
+from cmdp.solvers.registry import Backend, Primitive, register_backend, solver_option
 
 DEFAULT_SOLVER = "CLARABEL"
 # An almost-certain infeasibility is taken as one (the driver checks the recovery step violates a constraint).
@@ -74,6 +74,14 @@ def _nan_result(k: int, m: int, status: str, ok: bool, infeasible: bool) -> Prim
     return Primitive(np.zeros(k), math.nan, np.full(m, math.nan), status, ok=ok, infeasible=infeasible)
 
 
+def _value(variable: cp.Variable) -> np.ndarray:
+    """A solved variable's value: cvxpy sets it when the status is optimal, and _inaccurate checks it is set."""
+    value = variable.value
+    if value is None:
+        raise RuntimeError(f"cvxpy left the variable {variable.name()} without a value")
+    return np.asarray(value)
+
+
 def _inaccurate(problem: cp.Problem, variable: cp.Variable) -> bool:
     """Stopped short of the tolerance (inaccurate, or at the iteration limit) but with values: a start for
     polishing, which certifies it or not."""
@@ -88,7 +96,8 @@ class CvxpyBackend(Backend):
     self_relaxing = True
     polishable = True
 
-    def trust_region_lp(self, coords: TrustRegionCoords, solver: str | None = None, **options: object) -> Primitive:
+    def trust_region_lp(self, coords: TrustRegionCoords, **options: object) -> Primitive:
+        solver = solver_option(options)
         y = cp.Variable(coords.g.size)
         cost = coords.B @ y + coords.c <= 0
         trust, to_lam = _trust_region(y, coords.metric, coords.delta)
@@ -97,7 +106,7 @@ class CvxpyBackend(Backend):
         if not ok and not _inaccurate(problem, y):
             return _nan_result(coords.g.size, coords.c.size, status, ok=infeasible, infeasible=infeasible)
         lam = float(np.ravel(trust.dual_value)[0]) * to_lam
-        return Primitive(y.value, lam, np.asarray(cost.dual_value, float), status, ok=ok, almost=not ok)
+        return Primitive(_value(y), lam, np.asarray(cost.dual_value, float), status, ok=ok, almost=not ok)
 
     def trust_region_recovery(
         self,
@@ -105,9 +114,9 @@ class CvxpyBackend(Backend):
         c: np.ndarray,
         delta: float,
         metric: Metric,
-        solver: str | None = None,
         **options: object,
     ) -> Primitive:
+        solver = solver_option(options)
         y = cp.Variable(B.shape[1])
         violation = cp.Variable(c.size, nonneg=True)  # t >= (B y + c)_+
         trust, to_lam = _trust_region(y, metric, delta)
@@ -117,10 +126,11 @@ class CvxpyBackend(Backend):
         if not ok and not _inaccurate(problem, y):
             return _nan_result(B.shape[1], c.size, status, ok=False, infeasible=False)
         # The multiplier for min |t|, times |t|, is the one for min 1/2 |t|^2 (gradients t/|t| and t).
-        lam = float(np.ravel(trust.dual_value)[0]) * to_lam * float(np.linalg.norm(violation.value))
-        return Primitive(y.value, lam, np.asarray(violation.value, float), status, ok=ok, almost=not ok)
+        lam = float(np.ravel(trust.dual_value)[0]) * to_lam * float(np.linalg.norm(_value(violation)))
+        return Primitive(_value(y), lam, np.asarray(_value(violation), float), status, ok=ok, almost=not ok)
 
-    def projection(self, coords: ProjectionCoords, solver: str | None = None, **options: object) -> Primitive:
+    def projection(self, coords: ProjectionCoords, **options: object) -> Primitive:
+        solver = solver_option(options)
         k, m = coords.y0.size, coords.c.size
         result = self._project(coords.y0, coords.B, coords.c, coords.metric, solver, options)
         if not result.infeasible:
@@ -138,10 +148,11 @@ class CvxpyBackend(Backend):
         return dataclasses.replace(relaxed, infeasible=True, relaxation=relaxation)
 
     def project_one(
-        self, mu: np.ndarray, G: np.ndarray, h: np.ndarray, solver: str | None = None, **options: object
+        self, mu: np.ndarray, G: np.ndarray, h: np.ndarray, **options: object
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool, bool, str]:
         """The reference action projection, written as the problem reads; an empty set: p* = (G a - h)_+ at
         the minimiser of |(G a - h)_+|^2, then the projection onto {G a <= h + p*}."""
+        solver = solver_option(options)
         M, k = G.shape
         result = self._project(mu, G, -h, Metric(k), solver, options)
         if not result.infeasible:
@@ -172,4 +183,4 @@ class CvxpyBackend(Backend):
         status, ok, infeasible = _solve(problem, solver, options)
         if not ok and not _inaccurate(problem, y):
             return _nan_result(y0.size, c.size, status, ok=infeasible, infeasible=infeasible)
-        return Primitive(y.value, 0.0, np.asarray(cost.dual_value, float), status, ok=ok, almost=not ok)
+        return Primitive(_value(y), 0.0, np.asarray(cost.dual_value, float), status, ok=ok, almost=not ok)

@@ -83,7 +83,7 @@ class ActionProjectionProblem:
         _finite("G", G_a)
         if np.any(np.isnan(h_a)) or np.any(h_a == -np.inf):
             raise BadInputError("h has a NaN or -inf entry; valid: finite numbers or +inf (a row that never binds)")
-        bounds = []
+        bounds: list[np.ndarray | None] = []
         for name, value, sign in (("lo", lo, -1.0), ("hi", hi, 1.0)):
             if value is None:
                 bounds.append(None)

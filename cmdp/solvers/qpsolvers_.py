@@ -7,13 +7,14 @@ Uses ``qpsolvers.solve_problem`` (the same interface as ``solve_qp``) to get the
 from __future__ import annotations
 
 import warnings
+from typing import Any
 
 import numpy as np
 import qpsolvers
 import scipy.sparse as sp
 
 from cmdp.solvers.reduction import ProjectionCoords
-from cmdp.solvers.registry import Backend, Primitive, register_backend
+from cmdp.solvers.registry import Backend, Primitive, register_backend, solver_option
 
 # Tight tolerances for the solvers that are commonly installed; other solvers run at their defaults.
 SOLVER_DEFAULTS: dict[str, dict[str, object]] = {
@@ -37,7 +38,8 @@ class QPSolversBackend(Backend):
     problems = ("pcpo",)
     polishable = True
 
-    def projection(self, coords: ProjectionCoords, solver: str | None = None, **options: object) -> Primitive:
+    def projection(self, coords: ProjectionCoords, **options: object) -> Primitive:
+        solver = solver_option(options)
         name = default_solver() if solver is None else solver
         if name not in qpsolvers.available_solvers:
             raise ValueError(f"unknown qpsolvers solver {name!r}; installed: {sorted(qpsolvers.available_solvers)}")
@@ -49,7 +51,8 @@ class QPSolversBackend(Backend):
         if name in qpsolvers.sparse_solvers:  # they want CSC matrices (and warn on dense ones)
             P, G = sp.identity(k, format="csc"), sp.csc_matrix(G)
         problem = qpsolvers.Problem(P=P, q=-w.to_u(coords.y0), G=G, h=-coords.c)
-        settings = {**SOLVER_DEFAULTS.get(name, {}), **options}
+        # Solver-specific settings, forwarded as they are: qpsolvers types them per solver, not here.
+        settings: dict[str, Any] = {**SOLVER_DEFAULTS.get(name, {}), **options}
         with warnings.catch_warnings():  # a solver's "terminated with status ..." is reported in the status
             warnings.simplefilter("ignore", UserWarning)
             sol = qpsolvers.solve_problem(problem, solver=name, **settings)

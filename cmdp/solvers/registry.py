@@ -169,3 +169,12 @@ def get_backend(name: str, problem_kind: str) -> Backend:
             f"backend {name!r} cannot solve {problem_kind.upper()} problems; backends that can: {able}"
         )
     return backend
+
+
+def solver_option(options: dict[str, object]) -> str | None:
+    """Take ``solver=`` (the name of a cvxpy or qpsolvers solver; None: the backend's choice) out of a
+    backend's ``options``."""
+    solver = options.pop("solver", None)
+    if solver is not None and not isinstance(solver, str):
+        raise ValueError(f"solver must be a solver name (a string), got {solver!r}")
+    return solver

@@ -149,6 +149,8 @@ def cpo_kkt_residual(problem: CPOProblem, step: Step, Hx: np.ndarray) -> float:
         # min 1/2 |W (Bx + c)_+|^2 s.t. 1/2 x'Hx <= delta: B'W^2 p + lam Hx = 0, nu = p = (Bx + c)_+.
         p = np.maximum(cost, 0.0)
         weights = step.recovery_weights
+        if weights is None:
+            raise ValueError("a recovery step must carry its recovery_weights")
         pull = d.B.T @ (weights**2 * p)
         grad = pull + lam * Hx
         # Scale by the size of the separate pulls: at an interior minimiser they cancel to ~0.
@@ -168,7 +170,8 @@ def cpo_kkt_residual(problem: CPOProblem, step: Step, Hx: np.ndarray) -> float:
     Bnu = d.B.T @ nu
     grad = d.g - lam * Hx - Bnu
     gscale = max(norm(d.g), lam * norm(Hx), norm(Bnu), _TINY)
-    oscale = max(abs(lam) * d.delta + float(np.abs(nu) @ cscale), np.linalg.norm(d.g) * np.linalg.norm(x), _TINY)
+    oscale = max(abs(lam) * d.delta + float(np.abs(nu) @ cscale), float(np.linalg.norm(d.g) * np.linalg.norm(x)),
+                 _TINY)
     parts = [
         norm(grad) / gscale,
         trust_feas,

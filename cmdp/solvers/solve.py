@@ -68,6 +68,8 @@ def solve(
     kind = _kind(problem)
     chosen = get_backend(backend, kind)
     start = time.perf_counter()
-    run = run_cpo if kind == "cpo" else run_pcpo
-    step = run(problem, chosen, formulation=formulation, rank_tol=rank_tol, polish=polish, **options)
+    if isinstance(problem, CPOProblem):
+        step = run_cpo(problem, chosen, formulation=formulation, rank_tol=rank_tol, polish=polish, **options)
+    else:
+        step = run_pcpo(problem, chosen, formulation=formulation, rank_tol=rank_tol, polish=polish, **options)
     return build_solution(problem, step, chosen.name, time.perf_counter() - start)
