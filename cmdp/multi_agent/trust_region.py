@@ -99,7 +99,8 @@ class SequentialTrustRegion(MultiAgentAlgorithm):
 
     def update_actors(self, batch: MultiAgentBatch) -> dict[str, Any]:
         train = self.train
-        if isinstance(train.cost_limit, tuple):  # the team constraint is one: its summed cost
+        # One team constraint (max_constraints = 1: check_configs refuses several cost keys, so one limit).
+        if isinstance(train.cost_limit, tuple):
             raise BadInputError(f"bad value for cost_limit: {train.cost_limit}; valid: one number for a "
                                 "multi-agent algorithm")
         team = constraint_value(batch.episodes, train.cost_limit, train.cost_form, train.gamma)
