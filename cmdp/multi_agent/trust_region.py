@@ -29,6 +29,7 @@ from cmdp.algorithms.second_order import apply_proposal
 from cmdp.algorithms.subproblem import ProposedStep
 from cmdp.batch import Batch
 from cmdp.config import TrainConfig
+from cmdp.errors import BadInputError
 from cmdp.multi_agent.algorithm import MultiAgentAlgorithm, per_agent
 from cmdp.multi_agent.policy import MultiAgentPolicy
 from cmdp.multi_agent.sampler import MultiAgentBatch
@@ -85,6 +86,10 @@ class SequentialTrustRegion(MultiAgentAlgorithm):
 
     def update_actors(self, batch: MultiAgentBatch) -> dict[str, Any]:
         train = self.train
+        # One team constraint (max_constraints = 1: check_configs refuses several cost keys, so one limit).
+        if isinstance(train.cost_limit, tuple):
+            raise BadInputError(f"bad value for cost_limit: {train.cost_limit}; valid: one number for a "
+                                "multi-agent algorithm")
         team = constraint_value(batch.episodes, train.cost_limit, train.cost_form, train.gamma)
         weights = SequentialWeights(len(batch))
         results, spent = {}, 0.0
