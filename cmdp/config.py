@@ -28,6 +28,7 @@ from cmdp.compat import tomllib
 from cmdp.errors import BadInputError, choice_error
 
 COST_FORMS = ("undiscounted", "discounted")
+COST_DISCOUNTS = ("gamma", "matched")  # the cost advantage's discount (cmdp.surrogates.units.cost_discount)
 VECTOR_MODES = ("sync", "async")
 # The settings that only an algorithm solving a convex subproblem takes (Algorithm.uses_solver).
 SOLVER_SETTINGS = ("solver", "verify_solver", "verify_tolerance", "solver_fallback")
@@ -91,6 +92,9 @@ class TrainConfig:
         "limit per key, comma-separated (or one for all)", metavar="D[,D,...]")
     cost_form: str = setting("undiscounted", "J_c: undiscounted episode cost sum (the benchmarks) or discounted "
                              "sum_t gamma^t c_t (the paper's eq. 10)", choices=COST_FORMS)
+    cost_discount: str = setting("gamma", "discount of the cost advantage and cost critic: gamma (--gamma, the "
+                                 "anchors') or matched (that of J_c: 1 for --cost-form undiscounted, so the "
+                                 "linearised cost sees the step's effect on episode length)", choices=COST_DISCOUNTS)
     hidden: tuple[int, ...] = setting((64, 64), "hidden layer sizes of actor and critics, comma-separated",
                                       metavar="N,N,...")
     activation: str = setting("tanh", "activation of the hidden layers", choices=_activations)
@@ -134,6 +138,8 @@ class TrainConfig:
         check_task(self.task)
         if self.cost_form not in COST_FORMS:
             raise choice_error("cost form", self.cost_form, COST_FORMS)
+        if self.cost_discount not in COST_DISCOUNTS:
+            raise choice_error("cost discount", self.cost_discount, COST_DISCOUNTS)
         if self.vector_mode not in VECTOR_MODES:
             raise choice_error("vector mode", self.vector_mode, VECTOR_MODES)
         _require(self.total_steps > 0, "total_steps", self.total_steps, "a positive integer")
@@ -395,6 +401,6 @@ def split_config(data: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
 
 
 __all__ = [
-    "COST_FORMS", "TrainConfig", "add_dataclass_flags", "build", "check_positive", "load_config_file",
+    "COST_DISCOUNTS", "COST_FORMS", "TrainConfig", "add_dataclass_flags", "build", "check_positive", "load_config_file",
     "parse_int", "save_run_config", "split_config", "to_dict",
 ]

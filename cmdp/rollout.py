@@ -43,11 +43,12 @@ class Collector:
 
     def __init__(self, envs: gym.vector.VectorEnv, agent: ActorCritic, normalizer: RunningNormalizer,
                  gamma: float, lam: float, lam_c: float, seed: int, window: int = 100,
-                 cost_keys: tuple[str, ...] = ("cost",), fast: bool = True) -> None:
+                 cost_keys: tuple[str, ...] = ("cost",), fast: bool = True, gamma_c: float | None = None) -> None:
         self.envs, self.agent, self.normalizer = envs, agent, normalizer
         self.cost_keys = tuple(cost_keys)
         self.m = m = len(self.cost_keys)
         self.gamma, self.lam, self.lam_c = gamma, lam, lam_c
+        self.gamma_c = gamma if gamma_c is None else gamma_c  # the cost GAE's discount (--cost-discount)
         self.num_envs = envs.num_envs
         space = envs.single_action_space
         self.discrete = isinstance(space, gym.spaces.Discrete)
@@ -135,7 +136,8 @@ class Collector:
         next_val_c = np.where(done[..., None], final_val_c, next_val_c)
         adv, ret = gae(rew, val, next_val, terminated, done, self.gamma, self.lam)
         # GAE per cost key: the [T, E] masks broadcast over the m columns
-        adv_c, ret_c = gae(cost, val_c, next_val_c, terminated[..., None], done[..., None], self.gamma, self.lam_c)
+        adv_c, ret_c = gae(cost, val_c, next_val_c, terminated[..., None], done[..., None], self.gamma_c,
+                           self.lam_c)
         # one constraint keeps the shapes it always had ([N]); m > 1 gives [N, m]
         cost_shape = (-1,) if m == 1 else (-1, m)
 

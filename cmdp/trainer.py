@@ -26,6 +26,7 @@ from cmdp.logger import ProgressBar, ProgressLog
 from cmdp.policies import IdentityNormalizer, RunningNormalizer, make_actor_critic
 from cmdp.rollout import Collector
 from cmdp.run_files import PROGRESS_FILE, RUN_CONFIG_FILE
+from cmdp.surrogates.units import cost_discount
 
 
 @dataclass
@@ -107,7 +108,8 @@ def train(train_cfg: TrainConfig, algo_cfg: Any, resume: bool = False, trust_che
         save_run_config(run_dir / RUN_CONFIG_FILE, train_cfg, algo_cfg)
     # A resumed run resets its envs with a fresh seed so it does not replay the episodes it already saw.
     collector = Collector(envs, agent, normalizer, train_cfg.gamma, train_cfg.lam, train_cfg.lam_c,
-                          seed=rank_seed + 104729 * start_epoch, cost_keys=train_cfg.cost_key_list())
+                          seed=rank_seed + 104729 * start_epoch, cost_keys=train_cfg.cost_key_list(),
+                          gamma_c=cost_discount(train_cfg))
     collector.recent.extend(recent)
     log = ProgressLog(run_dir, resume_epoch=start_epoch if checkpoint else None,
                       tensorboard=train_cfg.tensorboard)

@@ -38,6 +38,7 @@ class FirstOrderConfig:
     target_kl: float = setting(0.02, "stop the passes once the batch's mean KL to the collecting policy exceeds this")
     clip: float = setting(0.2, "PPO clip range epsilon of the ratio pi/pi_k")
     max_grad_norm: float = setting(40.0, "gradient-norm clip, per network")
+    critic_l2: float = setting(0.0, "L2 penalty coef * ||theta||^2 on each critic's loss (SafePO/OmniSafe: 1e-3), >= 0")
     entropy_coef: float = setting(0.0, "weight of the policy entropy bonus in the actor loss")
     kl_check_every: int = setting(0, "also check the KL every this many minibatches (0: only after each pass)")
     compile: bool = setting(False, "torch.compile the minibatch losses: ~30 s start-up, pays back over long runs "
@@ -49,8 +50,8 @@ class FirstOrderConfig:
         check_positive(self, "actor_lr", "update_iters", "minibatch_size", "target_kl", "clip", "max_grad_norm")
         if self.engine not in ENGINES:
             raise choice_error("engine", self.engine, ENGINES)
-        for name in ("critic_lr", "kl_check_every"):
-            if getattr(self, name) < 0:
+        for name in ("critic_lr", "kl_check_every", "critic_l2"):
+            if not getattr(self, name) >= 0:
                 raise BadInputError(f"bad value for {name}: {getattr(self, name)!r}; valid: a number >= 0")
 
 
@@ -81,7 +82,7 @@ class MinibatchOptimizer:
         self.fast: FlatEngine | None = None
         if config.engine == "flat" and not config.compile and FlatEngine.supports(agent.actor, critics):
             self.fast = FlatEngine(agent.actor, critics, self._critic_targets, config.max_grad_norm,
-                                   config.entropy_coef)
+                                   config.entropy_coef, critic_l2=config.critic_l2)
 
     @staticmethod
     def _critic_targets(mb: Batch) -> list[torch.Tensor]:
@@ -159,7 +160,9 @@ class MinibatchOptimizer:
                     continue
                 loss_pi, loss_v, loss_vc = self._losses(batch.minibatch(idx), actor_loss)
                 self.optimizer.zero_grad(set_to_none=True)
-                (loss_pi + loss_v + loss_vc).backward()
+                penalty = cfg.critic_l2 * sum(p[1:].pow(2).sum() for p in self.stack.parameters()) \
+                    if cfg.critic_l2 else 0.0  # rows 1, 2 of the stack: the critics (not in the logged losses)
+                (loss_pi + loss_v + loss_vc + penalty).backward()
                 distributed.average_gradients(params, float(len(idx)))
                 self._clip()
                 self._step(lr)

@@ -118,7 +118,8 @@ class FlatEngine:
     """
 
     def __init__(self, actor: Actor, critic_nets: list[torch.nn.Sequential],
-                 targets: Callable[[Batch], list[torch.Tensor]], max_grad_norm: float, entropy_coef: float) -> None:
+                 targets: Callable[[Batch], list[torch.Tensor]], max_grad_norm: float, entropy_coef: float,
+                 critic_l2: float = 0.0) -> None:
         self.actor = actor
         self.extras = [p for name, p in actor.named_parameters() if not name.startswith("net.")]
         self.stack = FlatStack([actor.net, *critic_nets], self.extras)
@@ -126,6 +127,8 @@ class FlatEngine:
         self.adam = FlatAdam(self.stack.flat)
         self.lr = torch.zeros_like(self.stack.flat)
         self.actor_width = self.stack.out_dims[0]
+        # d/dtheta of critic_l2 ||theta||^2 over the critics' entries (owner >= 1): 2 critic_l2 theta
+        self.l2 = (2.0 * critic_l2) * (self.stack.owner >= 1).to(self.stack.flat.dtype) if critic_l2 else None
 
     @staticmethod
     def supports(actor: Actor, critic_nets: list[torch.nn.Sequential]) -> bool:
@@ -172,6 +175,8 @@ class FlatEngine:
                     out.zero_()
                 else:
                     out.copy_(g)
+            if self.l2 is not None:
+                grad.addcmul_(self.l2, stack.flat)
             if distributed.active():
                 grad.copy_(distributed.weighted_mean(grad, weight))
             norms = stack.network_sq_norms().sqrt_()

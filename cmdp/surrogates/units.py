@@ -18,7 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from cmdp.batch import EpisodeStats
-from cmdp.config import COST_FORMS
+from cmdp.config import COST_DISCOUNTS, COST_FORMS, TrainConfig
 
 
 @dataclass(frozen=True)
@@ -55,3 +55,20 @@ def constraint_value(episodes: EpisodeStats, cost_limit: float, cost_form: str,
     else:
         raise ValueError(f"unknown cost form {cost_form!r}; valid: {', '.join(COST_FORMS)}")
     return ConstraintValue(measured, float(cost_limit), horizon, (measured - cost_limit) / horizon, units)
+
+
+def cost_discount(train: TrainConfig) -> float:
+    """The discount of the cost advantage (GAE) and of the cost critic's targets (``--cost-discount``).
+
+    ``gamma``: the reward's ``--gamma`` (the anchors'). ``matched``: the discount of J_c itself, 1 for the
+    undiscounted form and gamma for the discounted one. Only then is T b . x the first-order change of J_c
+    (the performance-difference lemma holds for the advantage of the objective being linearised): with a
+    gamma < 1 cost advantage on an undiscounted J_c, an action that makes the episode last longer is charged
+    only the discounted part of the cost its extra steps will incur, so the linear model misses the rise of
+    the episode cost as episodes lengthen (docs/algorithms.md, section 10).
+    """
+    if train.cost_discount not in COST_DISCOUNTS:
+        raise ValueError(f"unknown cost discount {train.cost_discount!r}; valid: {', '.join(COST_DISCOUNTS)}")
+    if train.cost_discount == "matched" and train.cost_form == "undiscounted":
+        return 1.0
+    return float(train.gamma)
