@@ -60,9 +60,10 @@ class MultiAgentCollector:
 
     def __init__(self, envs: list[Any], policy: MultiAgentPolicy, normalizers: dict[str, RunningNormalizer],
                  gamma: float, lam: float, lam_c: float, seed: int, name: str = "the env",
-                 window: int = 100) -> None:
+                 window: int = 100, gamma_c: float | None = None) -> None:
         self.envs, self.policy, self.normalizers = envs, policy, normalizers
         self.gamma, self.lam, self.lam_c, self.name = gamma, lam, lam_c, name
+        self.gamma_c = gamma if gamma_c is None else gamma_c  # the cost GAE's discount (--cost-discount)
         self.agents = list(policy.agents)
         self.num_envs = len(envs)
         first = envs[0]
@@ -194,7 +195,7 @@ class MultiAgentCollector:
         state_t = torch.from_numpy(np.stack(state_buf).reshape(T * E, -1))
         for i, a in enumerate(agents):
             adv, ret = gae(rew[..., i], val[0, ..., i], next_val[0, ..., i], terminated, done, self.gamma, self.lam)
-            adv_c, ret_c = gae(cost[..., i], val[1, ..., i], next_val[1, ..., i], terminated, done, self.gamma,
+            adv_c, ret_c = gae(cost[..., i], val[1, ..., i], next_val[1, ..., i], terminated, done, self.gamma_c,
                                self.lam_c)
             obs_t = torch.from_numpy(np.stack(obs_buf[a]).reshape(T * E, -1))
             act_t = torch.stack(act_buf[a]).reshape(T * E, *act_buf[a][0].shape[1:])

@@ -23,6 +23,7 @@ from cmdp.multi_agent.policy import make_multi_agent_policy, state_space_of
 from cmdp.multi_agent.sampler import MultiAgentCollector
 from cmdp.policies import IdentityNormalizer, RunningNormalizer
 from cmdp.run_files import PROGRESS_FILE, RUN_CONFIG_FILE
+from cmdp.surrogates.units import cost_discount
 
 
 def make_normalizers(env: Any, agents: list[str], enabled: bool) -> dict[str, RunningNormalizer]:
@@ -69,7 +70,8 @@ def train(train_cfg: TrainConfig, algo_cfg: Any, resume: bool = False, trust_che
     run_dir.mkdir(parents=True, exist_ok=True)
     save_run_config(run_dir / RUN_CONFIG_FILE, train_cfg, algo_cfg)
     collector = MultiAgentCollector(envs, policy, normalizers, train_cfg.gamma, train_cfg.lam, train_cfg.lam_c,
-                                    seed=train_cfg.seed + 104729 * start_epoch, name=train_cfg.task)
+                                    seed=train_cfg.seed + 104729 * start_epoch, name=train_cfg.task,
+                                    gamma_c=cost_discount(train_cfg))
     collector.recent.extend(recent)
     log = ProgressLog(run_dir, resume_epoch=start_epoch if checkpoint else None, tensorboard=train_cfg.tensorboard)
     bar = ProgressBar(plan.epochs * plan.steps_per_epoch, start_epoch * plan.steps_per_epoch,
