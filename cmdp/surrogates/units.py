@@ -66,7 +66,7 @@ def cost_discount(train: TrainConfig) -> float:
     (the performance-difference lemma holds for the advantage of the objective being linearised): with a
     gamma < 1 cost advantage on an undiscounted J_c, an action that makes the episode last longer is charged
     only the discounted part of the cost its extra steps will incur, so the linear model misses the rise of
-    the episode cost as episodes lengthen (docs/algorithms.md, section 10).
+    the episode cost as episodes lengthen (docs/algorithms.md, section 15).
     """
     if train.cost_discount not in COST_DISCOUNTS:
         raise BadInputError(f"unknown cost discount {train.cost_discount!r}; valid: {', '.join(COST_DISCOUNTS)}")
