@@ -29,6 +29,7 @@ from cmdp.errors import BadInputError, choice_error
 
 COST_FORMS = ("undiscounted", "discounted")
 VECTOR_MODES = ("sync", "async")
+DIST_UPDATES = ("learner", "allreduce")  # cmdp.distributed.DIST_UPDATES (kept free of torch here)
 # The settings that only an algorithm solving a convex subproblem takes (Algorithm.uses_solver).
 SOLVER_SETTINGS = ("solver", "verify_solver", "verify_tolerance", "solver_fallback")
 
@@ -100,6 +101,10 @@ class TrainConfig:
                        default_text="runs/<algo>-<task>-seed<seed>")
     checkpoint_every: int = setting(10, "epochs between checkpoints (the last epoch is always saved)")
     torch_threads: int = setting(1, "torch intra-op threads per process")
+    dist_update: str = setting("learner", "with --nproc > 1: learner (rank 0 updates on every rank's samples, "
+                               "minibatch_size global; no collective per minibatch) or allreduce (every rank "
+                               "updates on its own, minibatch_size per rank, one all-reduce per minibatch); "
+                               "docs/speed.md", choices=DIST_UPDATES)
     solver: str = setting("analytic", "backend solving the update's convex subproblem (CPO: analytic, clarabel, "
                           "cvxpy; PCPO: also osqp, qpsolvers)", choices=_backends, metavar="BACKEND")
     verify_solver: str = setting("", "also solve each subproblem with this reference backend and log the "
@@ -136,6 +141,8 @@ class TrainConfig:
             raise choice_error("cost form", self.cost_form, COST_FORMS)
         if self.vector_mode not in VECTOR_MODES:
             raise choice_error("vector mode", self.vector_mode, VECTOR_MODES)
+        if self.dist_update not in DIST_UPDATES:
+            raise choice_error("dist_update", self.dist_update, DIST_UPDATES)
         _require(self.total_steps > 0, "total_steps", self.total_steps, "a positive integer")
         _require(self.num_envs > 0, "num_envs", self.num_envs, "a positive integer")
         _require(self.steps_per_epoch >= self.num_envs, "steps_per_epoch", self.steps_per_epoch,

@@ -8,23 +8,42 @@ what happened instead of leaving the others waiting for ever.
 
 Reductions are done in float64 and every rank receives the same bytes, so what the ranks compute from a
 reduced value (a step, a line-search decision, a multiplier) is bitwise the same on all of them.
+
+How the ranks share an epoch's update (``--dist-update``, ``shared_update``; docs/speed.md, "Ranks"):
+
+- ``learner`` (default): every rank samples, rank 0 alone runs the algorithm's update on every rank's samples
+  (the one-process update on the pooled batch, exactly), then sends the agent's and the algorithm's state to
+  the others: two exchanges per epoch, none per minibatch;
+- ``allreduce``: every rank updates on its own samples and the algorithms all-reduce inside the update (one
+  gradient all-reduce per minibatch, the Fisher-vector products, the line-search decisions); ``minibatch_size``
+  is then per rank.
 """
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import datetime
 import os
-from collections.abc import Iterable, Iterator
-from typing import Any
+from collections.abc import Callable, Iterable, Iterator
+from typing import TYPE_CHECKING, Any
 
 import torch
 import torch.distributed as dist
 
-from cmdp.errors import CmdpError
+from cmdp.errors import BadInputError, CmdpError
+
+if TYPE_CHECKING:
+    from cmdp.batch import Batch
 
 DEFAULT_TIMEOUT_S = 300.0  # seconds a collective waits for the other ranks before the run stops
 _timeout_s = DEFAULT_TIMEOUT_S
+DIST_UPDATES = ("learner", "allreduce")  # how the ranks share an epoch's update (see the module docstring)
+# The ranks that wait for the learner's update wait as long as it takes (a dead learner is still noticed at
+# once: its connections close); a group of their own carries this long timeout.
+LEARNER_WAIT_S = 7 * 24 * 3600.0
+_alone = False  # inside ``alone()``: this process acts as a single process
+_learner_group: Any = None
 
 
 class PeerFailure(CmdpError, RuntimeError):
@@ -32,7 +51,20 @@ class PeerFailure(CmdpError, RuntimeError):
 
 
 def active() -> bool:
-    return dist.is_available() and dist.is_initialized()
+    """Whether collectives reach other processes (False in a single process and inside ``alone()``)."""
+    return not _alone and dist.is_available() and dist.is_initialized()
+
+
+@contextlib.contextmanager
+def alone() -> Iterator[None]:
+    """Inside, this process acts as a single process: every helper here is the identity and ``rank()`` is 0.
+    The learner runs the algorithm's update so (``shared_update``) while the other ranks wait."""
+    global _alone
+    previous, _alone = _alone, True
+    try:
+        yield
+    finally:
+        _alone = previous
 
 
 def rank() -> int:
@@ -77,8 +109,10 @@ def init_from_env(timeout_s: float = DEFAULT_TIMEOUT_S) -> bool:
 
 def shutdown() -> None:
     """Leave the process group (a no-op in a single process)."""
+    global _learner_group
     if active():
         dist.destroy_process_group()
+    _learner_group = None
 
 
 @contextlib.contextmanager
@@ -200,3 +234,58 @@ def minibatch_count(n: int, minibatch_size: int) -> int:
     rank takes the same number of gradient steps (each step all-reduces) even when the batches differ."""
     largest = int(all_reduce_max(torch.tensor(float(n))))
     return max(1, -(-largest // minibatch_size))
+
+
+def concat_batches(parts: list[Batch]) -> Batch:
+    """The ranks' batches as one, in rank order: every per-sample tensor (first dimension the part's length)
+    concatenated; everything else (the pooled episode statistics, the same on every rank) from the first."""
+    first = parts[0]
+    fields: dict[str, Any] = {}
+    for f in dataclasses.fields(first):
+        values = [getattr(part, f.name) for part in parts]
+        per_sample = all(isinstance(v, torch.Tensor) and v.dim() > 0 and v.shape[0] == len(part)
+                         for v, part in zip(values, parts, strict=True))
+        if per_sample:
+            fields[f.name] = torch.cat(values)
+    return dataclasses.replace(first, **fields)
+
+
+def _learner_wait_group() -> Any:
+    global _learner_group
+    if _learner_group is None:  # every rank reaches its first shared_update at the same point of the run
+        _learner_group = dist.new_group(backend="gloo",
+                                        timeout=datetime.timedelta(seconds=max(_timeout_s, LEARNER_WAIT_S)))
+    return _learner_group
+
+
+def shared_update(update: Callable[[Batch], dict[str, float]], batch: Batch, agent: torch.nn.Module,
+                  algorithm: Any, mode: str = "learner") -> dict[str, float]:
+    """``update(batch)`` (an algorithm's update; returns its metrics) as the ranks share it under ``mode``.
+
+    ``allreduce``: every rank calls ``update`` on its own batch (the algorithm's collectives do the rest).
+    ``learner``: the batches are gathered to rank 0, which calls ``update`` on them concatenated in rank order
+    with the other ranks out of reach (``alone()``), so it is the one-process update on the pooled batch; then
+    rank 0's agent state, algorithm state (``state_dict`` / ``load_state_dict``: optimiser moments,
+    multipliers, counters) and metrics are sent to every rank, so all ranks hold the same bytes. In a single
+    process both are ``update(batch)``.
+    """
+    if mode not in DIST_UPDATES:
+        raise BadInputError(f"bad value for dist_update: {mode!r}; valid: {', '.join(DIST_UPDATES)}")
+    if not active() or mode == "allreduce":
+        return update(batch)
+    parts: list[Batch] | None = [batch] * world_size() if is_main() else None
+    with _collective("gather_object(batch)"):
+        dist.gather_object(batch, parts, dst=0)
+    sent: list[Any] = [None]
+    if is_main():
+        assert parts is not None
+        with alone():
+            metrics = update(concat_batches(parts))
+        sent = [(agent.state_dict(), algorithm.state_dict(), metrics)]
+    with _collective("broadcast_object(learner state)"):
+        dist.broadcast_object_list(sent, src=0, group=_learner_wait_group())
+    agent_state, algorithm_state, metrics = sent[0]
+    if not is_main():
+        agent.load_state_dict(agent_state)
+        algorithm.load_state_dict(algorithm_state)
+    return metrics

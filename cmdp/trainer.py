@@ -131,7 +131,7 @@ def train(train_cfg: TrainConfig, algo_cfg: Any, resume: bool = False, trust_che
             t0 = time.perf_counter()
             batch = collector.collect(plan.steps_per_env)
             t1 = time.perf_counter()
-            metrics = algorithm.update(batch)
+            metrics = distributed.shared_update(algorithm.update, batch, agent, algorithm, train_cfg.dist_update)
             t2 = time.perf_counter()
             if not all(torch.isfinite(p).all() for p in agent.parameters()):
                 raise FloatingPointError(f"the update of epoch {epoch} produced non-finite parameters; "

@@ -19,6 +19,7 @@ import torch
 from cmdp import distributed, trainer
 from cmdp.algorithms import algorithm_class
 from cmdp.algorithms.base import clipped_surrogate_loss
+from cmdp.batch import Batch, EpisodeStats
 from cmdp.config import TrainConfig
 from cmdp.policies import RunningNormalizer, make_actor_critic
 from cmdp.rollout import Collector, StatisticsExchange, advantage_moments
@@ -99,8 +100,49 @@ def pooled_statistics() -> dict[str, object]:
             "obs_count": normalizer.count, "normalized_at": np.concatenate(normalized_at)}
 
 
+def learner_update() -> dict[str, object]:
+    """``shared_update`` in learner mode on batches of 30 (rank 0) and 20 (rank 1) random samples, with the
+    same PPO-L (seeded alike on both ranks); beside it, on every rank, the one-process update of a fresh copy on
+    the two batches concatenated in rank order, and on this rank's batch alone."""
+    obs_space = gym.spaces.Box(-1, 1, (3,), np.float32)
+    act_space = gym.spaces.Box(-1, 1, (2,), np.float32)
+    train_cfg = TrainConfig(algo="ppo_lag", task="TinyCMDP-v0", total_steps=1000, steps_per_epoch=50, seed=5)
+    algo_cfg = algorithm_class("ppo_lag").Config(update_iters=4, minibatch_size=16)
+
+    def fresh() -> tuple[torch.nn.Module, object]:
+        torch.manual_seed(0)
+        agent = make_actor_critic(obs_space, act_space, (8,))
+        with distributed.alone():  # built as in one process (the minibatch generator's seed is rank 0's)
+            return agent, algorithm_class("ppo_lag")(agent, algo_cfg, train_cfg)
+
+    agent, algorithm = fresh()
+    rng = torch.Generator().manual_seed(100 + distributed.rank())
+    n = 30 - 10 * distributed.rank()
+    obs, act = torch.randn(n, 3, generator=rng), torch.randn(n, 2, generator=rng)
+    with torch.no_grad():
+        old = agent.actor.dist_params(obs)
+        logp = agent.actor.distribution_from_params(old).log_prob(act) + 0.1 * torch.randn(n, generator=rng)
+    episodes = EpisodeStats(ret=1.0, cost=30.0, length=10.0, discounted_cost=20.0, count=3)  # pooled alike
+    batch = Batch(obs=obs, act=act, logp=logp, old_params=old, adv=torch.randn(n, generator=rng),
+                  adv_c=torch.randn(n, generator=rng), ret=torch.randn(n, generator=rng),
+                  ret_c=torch.randn(n, generator=rng), episodes=episodes)
+    both = distributed.all_gather_object(batch)
+    metrics = distributed.shared_update(algorithm.update, batch, agent, algorithm, "learner")
+    results: dict[str, object] = {"params": torch.cat([p.detach().reshape(-1) for p in agent.parameters()]),
+                                  "multiplier": algorithm.multiplier.state_dict(), "metrics": metrics,
+                                  "adam": algorithm.state_dict()["learner"]["optimizer"]}
+    for name, data in (("pooled", distributed.concat_batches(both)), ("own", batch)):
+        ref_agent, ref_algorithm = fresh()
+        with distributed.alone():
+            ref_metrics = ref_algorithm.update(data)
+        results[name] = {"params": torch.cat([p.detach().reshape(-1) for p in ref_agent.parameters()]),
+                         "multiplier": ref_algorithm.multiplier.state_dict(), "metrics": ref_metrics,
+                         "n": len(data)}
+    return results
+
+
 def training_run(algo: str, out: Path, steps_per_epoch: int, epochs: int, resume: bool = False,
-                 **algo_settings: object) -> dict[str, object]:
+                 dist_update: str = "learner", **algo_settings: object) -> dict[str, object]:
     """A real ``trainer.train`` run; returns this rank's final parameters, statistics and batch sizes."""
     agents, algorithms, batches = [], [], []
     real_make, real_class = trainer.make_actor_critic, trainer.algorithm_class
@@ -127,7 +169,8 @@ def training_run(algo: str, out: Path, steps_per_epoch: int, epochs: int, resume
     try:
         cfg = TrainConfig(algo=algo, task="TinyCMDP-v0", total_steps=epochs * steps_per_epoch,
                           steps_per_epoch=steps_per_epoch, num_envs=2, hidden=(16,), out=str(out),
-                          checkpoint_every=1, tensorboard=False, progress_bar=False, seed=3)
+                          checkpoint_every=1, tensorboard=False, progress_bar=False, seed=3,
+                          dist_update=dist_update)
         trainer.train(cfg, algorithm_class(algo).Config(**algo_settings), resume=resume)
     finally:
         trainer.make_actor_critic, trainer.algorithm_class = real_make, real_class
@@ -144,14 +187,19 @@ def checks(out: Path) -> dict[str, object]:
     results["three_one"] = ppo_loss_gradient(three_one)
     results["three_one_unweighted"] = ppo_loss_gradient(three_one, weight_by_samples=False)
     results["pooled"] = pooled_statistics()
+    results["learner_update"] = learner_update()
     # 101 vector steps of 2 envs: rank 0 takes 51, rank 1 50 (102 and 100 samples), 2 minibatches each.
     results["ppo_lag"] = training_run("ppo_lag", out / "ppo_lag", 202, 3, update_iters=3, minibatch_size=64)
     results["ppo_lag_resumed"] = training_run("ppo_lag", out / "ppo_lag", 202, 4, resume=True, update_iters=3,
                                               minibatch_size=64)
-    try:  # last, so that a failing CPO fails its own test only
-        results["cpo"] = training_run("cpo", out / "cpo", 202, 3)
-    except Exception as err:  # noqa: BLE001 (reported by the CPO test)
-        results["cpo"] = {"error": f"{type(err).__name__}: {err}"}
+    # the same with every rank updating (one gradient all-reduce per minibatch of 32 per rank)
+    results["ppo_lag_allreduce"] = training_run("ppo_lag", out / "ppo_lag_allreduce", 202, 3,
+                                                dist_update="allreduce", update_iters=3, minibatch_size=32)
+    for name, mode in (("cpo", "learner"), ("cpo_allreduce", "allreduce")):
+        try:  # last, so that a failing CPO fails its own test only
+            results[name] = training_run("cpo", out / name, 202, 3, dist_update=mode)
+        except Exception as err:  # noqa: BLE001 (reported by the CPO test)
+            results[name] = {"error": f"{type(err).__name__}: {err}"}
     return results
 
 

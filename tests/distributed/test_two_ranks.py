@@ -106,10 +106,37 @@ def test_resumed_ppo_lag_run_continues_on_every_rank(ranks):
                        r0["ppo_lag_resumed"]["params"])
 
 
-def test_cpo_ranks_stay_bitwise_identical(ranks):
+@pytest.mark.parametrize("name", ["cpo", "cpo_allreduce"])
+def test_cpo_ranks_stay_bitwise_identical(ranks, name):
+    """Catches a CPO update whose ranks diverge (learner: a missed state broadcast; allreduce: an
+    un-reduced Fisher product or line-search decision)."""
     out, (r0, r1) = ranks
-    assert "error" not in r0["cpo"] and "error" not in r1["cpo"], (r0["cpo"], r1["cpo"])
-    assert torch.equal(r0["cpo"]["params"], r1["cpo"]["params"])
-    rows = progress(out / "cpo" / "progress.csv")
+    assert "error" not in r0[name] and "error" not in r1[name], (r0[name], r1[name])
+    assert torch.equal(r0[name]["params"], r1[name]["params"])
+    rows = progress(out / name / "progress.csv")
     assert [int(r["total_steps"]) for r in rows] == [202, 404, 606]
     assert any(float(r["ls_accepted"]) == 1.0 for r in rows)  # the policy did move
+
+
+def test_learner_update_is_the_one_process_update_on_the_pooled_batch(ranks):
+    """Catches a learner mode that updates on rank 0's samples only, concatenates the ranks out of order or
+    drops a field, or leaves the other ranks with stale parameters, optimiser moments or multiplier."""
+    _, (r0, r1) = ranks
+    a, b = r0["learner_update"], r1["learner_update"]
+    assert a["pooled"]["n"] == b["pooled"]["n"] == 50
+    assert torch.equal(a["pooled"]["params"], b["pooled"]["params"])  # the reference itself agrees
+    for r in (a, b):
+        assert torch.equal(r["params"], a["pooled"]["params"])  # bit for bit the one-process update
+        assert r["multiplier"] == a["pooled"]["multiplier"] and r["metrics"] == a["pooled"]["metrics"]
+    assert not torch.equal(a["params"], a["own"]["params"])  # rank 0's 30 samples alone give another answer
+    for key in ("exp_avg", "exp_avg_sq"):
+        assert torch.equal(a["adam"]["adam"][key], b["adam"]["adam"][key])
+    assert a["multiplier"]["lam"] != 0.001  # the multiplier moved (cost 30 over the limit 25)
+
+
+def test_allreduce_ppo_lag_ranks_stay_bitwise_identical(ranks):
+    """Catches a gradient all-reduce that leaves the ranks' parameters apart (--dist-update allreduce)."""
+    _, (r0, r1) = ranks
+    a, b = r0["ppo_lag_allreduce"], r1["ppo_lag_allreduce"]
+    assert torch.equal(a["params"], b["params"]) and a["multiplier"] == b["multiplier"]
+    assert not torch.equal(a["params"], r0["ppo_lag"]["params"])  # another update than the learner's
