@@ -5,10 +5,11 @@ the cost of one collective; the ceiling it implies for more ranks.
         [--repeats 1] [--settings one,learner,allreduce,growing] [--collective-only]
 
 Settings (``bench_ppo_lag.py``'s: 40000 steps as 2 epochs of 20000, 40 passes with KL early stop, 1 torch
-thread per process), each at the same total of steps per epoch, every one sampling 2 envs at a time:
+thread per process), each at the same total of steps per epoch, all but ``learner4`` sampling 2 envs at a time:
 - ``one``: 1 process x 2 envs, minibatch 64 (the usual run);
 - ``learner``: ``--nproc 2 --num-envs 1 --dist-update learner``: the ranks sample in parallel, rank 0 updates
   on every rank's samples (global minibatch 64, the single process's update) and sends the parameters back;
+- ``learner4``: the same with the default ``--num-envs 2`` per rank (4 envs, half the vector steps per rank);
 - ``allreduce``: ``--nproc 2 --num-envs 1 --dist-update allreduce --minibatch-size 32``: every rank updates on
   its half, one gradient all-reduce per minibatch (global minibatch 64: the same number of Adam steps);
 - ``growing``: ``--dist-update allreduce --minibatch-size 64``: the global minibatch grows with the ranks
@@ -16,7 +17,9 @@ thread per process), each at the same total of steps per epoch, every one sampli
 - ``independent``: two separate 1-process runs of half the steps each at the same time, no communication (what
   this machine allows right now; not in the default list).
 steps/s is a run's steps over its training loop's wall time (progress.csv ``wall_time`` of the last epoch:
-start-up, imports and env creation left out); the best of ``--repeats`` runs is shown.
+start-up, imports and env creation left out); the best of ``--repeats`` runs is shown. The KL early stop
+ends updates after different numbers of passes on different samples, so the table also gives steps/s with
+the update scaled to the 1-process run's passes ("at equal passes").
 
 The collective: two ranks (plain processes with torchrun's variables) time ``all_reduce`` of the flat gradient
 buffer of the Hopper actor + 2 critics (64x64 trunk, float32), the flat engine's exchange as it is called
@@ -43,7 +46,7 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 Run = tuple[subprocess.Popen, Path]
-SETTINGS = ("one", "learner", "allreduce", "growing", "independent")
+SETTINGS = ("one", "learner", "learner4", "allreduce", "growing", "independent")
 SIZES = (1, 256, 4096, 16384, 65536, 262144)  # float64 entries of the ring-model sweep
 
 
@@ -80,6 +83,8 @@ def measure(setting: str, args: argparse.Namespace) -> dict[str, float]:
         return finish(*start(1, 2, steps, 64, args))
     if setting == "learner":
         return finish(*start(2, 1, steps, 64, args, "learner"))
+    if setting == "learner4":
+        return finish(*start(2, 2, steps, 64, args, "learner"))
     if setting == "allreduce":
         return finish(*start(2, 1, steps, 32, args, "allreduce"))
     if setting == "growing":
@@ -165,26 +170,36 @@ def ring_us(p: int, nbytes: int, alpha: float, beta: float) -> float:
     return 2 * (p - 1) * alpha + 2 * (p - 1) / p * nbytes * beta
 
 
-def ceiling(one: dict[str, float], coll: dict[str, Any], args: argparse.Namespace) -> list[str]:
-    """Predicted steps/s against ranks (2, 8, 32) of the three ways, from the 1-process times and the collective."""
+def ceiling(one: dict[str, float], coll: dict[str, Any], args: argparse.Namespace,
+            allreduce_run: dict[str, float] | None) -> list[str]:
+    """Predicted steps/s against ranks (2, 8, 32) of the three ways, from the 1-process times and the
+    collective: its 2-rank cost scaled by the ring model, once as timed alone and once as it costs inside a
+    training run (from the ``allreduce`` setting's update time, when it ran; it adds the ranks' waiting for
+    each other). Assumes a core per rank and sampling that splits perfectly."""
     alpha, beta = ring_model(coll["sweep_us"])
     n = args.steps_per_epoch
     steps = one["passes"] * -(-n // 64)  # sequential Adam steps per epoch at global minibatch 64
     r1, u1 = one["rollout_s"], one["update_s"]
     u = u1 / steps  # seconds per minibatch step (a 32-row step costs about the same: overhead-bound)
     nbytes = coll["entries"] * 8  # the exchange is float64
-    overhead = max(0.0, coll["engine_exchange_us"] - 2 * alpha - nbytes * beta) * 1e-6  # casts, copies
+    alone = coll["engine_exchange_us"] * 1e-6
+    in_run = alone
+    if allreduce_run is not None:
+        steps2 = allreduce_run["passes"] * -(-(n // 2) // 32)
+        in_run = max(alone, allreduce_run["update_s"] / steps2 - u)
     lines = [f"\nring model fitted to the sweep: alpha {alpha:.1f} us per hop, beta {beta * 1e3:.3f} us per kB; "
-             f"1 process: rollout {r1:.2f} s, update {u1:.2f} s per epoch = {steps:.0f} steps x {u * 1e3:.3f} ms",
-             "", "| ranks | collective, us (model) | allreduce, global mb 64 | learner | growing mb (64/rank) |",
-             "|---|---:|---:|---:|---:|", f"| 1 | - | {n / (r1 + u1):,.0f} | {n / (r1 + u1):,.0f} | "
-             f"{n / (r1 + u1):,.0f} |"]
+             f"1 process: rollout {r1:.2f} s, update {u1:.2f} s per epoch = {steps:.0f} steps x {u * 1e3:.3f} ms; "
+             f"one exchange at 2 ranks: {alone * 1e6:.0f} us alone, {in_run * 1e6:.0f} us inside training",
+             "", "| ranks | exchange, us (alone / in training) | allreduce, global mb 64 | learner | "
+             "growing mb (64/rank) |", "|---|---:|---:|---:|---:|",
+             f"| 1 | - | {n / (r1 + u1):,.0f} | {n / (r1 + u1):,.0f} | {n / (r1 + u1):,.0f} |"]
     for p in (2, 8, 32):
-        c = ring_us(p, nbytes, alpha, beta) * 1e-6 + overhead
-        allreduce = n / (r1 / p + steps * (u + c))
+        grow = ring_us(p, nbytes, alpha, beta) / ring_us(2, nbytes, alpha, beta)
+        cs = (alone * grow, in_run * grow)
+        allreduce = " / ".join(f"{n / (r1 / p + steps * (u + c)):,.0f}" for c in cs)
         learner = n / (r1 / p + u1)  # the exchange of the batch and the parameters: once per epoch, ~ms
-        growing = n / (r1 / p + steps / p * (u + c))
-        lines.append(f"| {p} | {c * 1e6:.0f} | {allreduce:,.0f} | {learner:,.0f} | {growing:,.0f} |")
+        growing = " / ".join(f"{n / (r1 / p + steps / p * (u + c)):,.0f}" for c in cs)
+        lines.append(f"| {p} | {cs[0] * 1e6:.0f} / {cs[1] * 1e6:.0f} | {allreduce} | {learner:,.0f} | {growing} |")
     lines.append(f"| limit | | {n / (steps * u):,.0f} (update alone) | {n / u1:,.0f} (update alone) | "
                  "grows with p |")
     return lines
@@ -197,7 +212,7 @@ def main() -> None:
     parser.add_argument("--steps-per-epoch", type=int, default=20000)
     parser.add_argument("--update-iters", type=int, default=40)
     parser.add_argument("--repeats", type=int, default=1, help="runs of each setting (the best is shown)")
-    parser.add_argument("--settings", default="one,learner,allreduce,growing",
+    parser.add_argument("--settings", default="one,learner,learner4,allreduce,growing",
                         help=f"comma-separated, of {', '.join(SETTINGS)}")
     parser.add_argument("--calls", type=int, default=2000, help="collectives timed per size")
     parser.add_argument("--collective-only", action="store_true", help="time the collective only")
@@ -230,20 +245,29 @@ def main() -> None:
     print(f"\nPPO-L, {args.task}, {args.epochs} epochs x {args.steps_per_epoch} steps, {args.update_iters} "
           f"update passes, 1 torch thread per process; {os.cpu_count()} cores, load average {load:.1f} at the "
           f"end; best of {args.repeats}\n")
-    print("| setting | steps/s | rollout s/epoch | update s/epoch | passes | vs 1 process |")
-    print("|---|---:|---:|---:|---:|---:|")
+    print("| setting | steps/s | rollout s/epoch | update s/epoch | passes | vs 1 process | at equal passes |")
+    print("|---|---:|---:|---:|---:|---:|---:|")
     names = {"one": "1 process x 2 envs, minibatch 64",
-             "learner": "`--nproc 2 --dist-update learner` (x 1 env, global minibatch 64)",
+             "learner": "`--nproc 2 --dist-update learner --num-envs 1` (global minibatch 64)",
+             "learner4": "`--nproc 2 --dist-update learner` (x 2 envs each, global minibatch 64)",
              "allreduce": "`--nproc 2 --dist-update allreduce --minibatch-size 32` (global 64)",
              "growing": "`--nproc 2 --dist-update allreduce --minibatch-size 64` (global 128: fewer steps)",
              "independent": "2 independent 1-process runs x 1 env, no communication (ceiling)"}
     ref = best.get("one", {}).get("steps_per_s", float("nan"))
+    one = best.get("one")
+
+    def equal_passes(r: dict[str, float]) -> float:  # update time scaled to the 1-process run's passes
+        if one is None:
+            return float("nan")
+        ref_loop = one["rollout_s"] + one["update_s"]
+        return ref_loop / (r["rollout_s"] + r["update_s"] * one["passes"] / r["passes"])
+
     for setting in settings:
         r = best[setting]
         print(f"| {names[setting]} | {r['steps_per_s']:.0f} | {r['rollout_s']:.2f} | {r['update_s']:.2f} | "
-              f"{r['passes']:.0f} | {r['steps_per_s'] / ref:.2f} |")
+              f"{r['passes']:.0f} | {r['steps_per_s'] / ref:.2f} | {equal_passes(r):.2f} |")
     if "one" in best:
-        print("\n".join(ceiling(best["one"], coll, args)))
+        print("\n".join(ceiling(best["one"], coll, args, best.get("allreduce"))))
 
 
 if __name__ == "__main__":
