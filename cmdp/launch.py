@@ -12,6 +12,11 @@ exist); each process samples its own envs with its own seeds and the ranks keep 
 (ARGS without ``--nproc``). Every collective waits at most ``--dist-timeout`` seconds, so a rank that dies or
 hangs stops the run with a message; rank 0 alone writes progress.csv and checkpoints (atomically, so the
 last one is intact) and ``--resume`` continues a distributed run like any other.
+
+``--dist-update`` says how the ranks share the update (:func:`cmdp.distributed.shared_update`): ``learner``
+(default: every rank samples, rank 0 updates on all the samples and sends the result back; what pays for
+small networks on CPUs) or ``allreduce`` (every rank updates on its own samples, one gradient all-reduce per
+minibatch). docs/speed.md ("Ranks") measures both and says which scales.
 """
 
 from __future__ import annotations
