@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -130,9 +130,13 @@ def train(train_cfg: TrainConfig, algo_cfg: Any, resume: bool = False, trust_che
 
     epoch, saved = start_epoch, start_epoch
     wall = time.perf_counter()
+
+    def update(batch: Any) -> dict[str, Any]:  # every rank's batch -> one update (--dist-update)
+        return distributed.shared_update(algorithm.update, batch, agent, algorithm, train_cfg.dist_update)
+
     try:
         for epoch in range(start_epoch + 1, plan.epochs + 1):
-            step = run_epoch(collector, algorithm, agent.parameters(), plan.steps_per_env, epoch,
+            step = run_epoch(collector, update, agent.parameters(), plan.steps_per_env, epoch,
                              f"; the last good checkpoint is epoch {saved}")
             ep = step.batch.episodes
             cost_sum = distributed.all_reduce_sum(torch.tensor([collector.last_cost_sum])).item()
@@ -177,15 +181,16 @@ class EpochResult:
                 "wall_time": time.perf_counter() - wall_start}
 
 
-def run_epoch(collector: Any, algorithm: Any, parameters: Iterable[torch.Tensor], steps_per_env: int, epoch: int,
-              note: str = "") -> EpochResult:
-    """Collect ``steps_per_env`` steps per env with ``collector``, update ``algorithm`` on the batch, and refuse
+def run_epoch(collector: Any, update: Callable[[Any], dict[str, Any]], parameters: Iterable[torch.Tensor],
+              steps_per_env: int, epoch: int, note: str = "") -> EpochResult:
+    """Collect ``steps_per_env`` steps per env with ``collector``, call ``update`` (the algorithm's update, or
+    its rank-shared form) on the batch and return its metrics, and refuse
     an update that left any of ``parameters`` non-finite (NonFiniteError naming the epoch, then ``note``).
     Used by the single- and the multi-agent trainer."""
     t0 = time.perf_counter()
     batch = collector.collect(steps_per_env)
     t1 = time.perf_counter()
-    metrics = algorithm.update(batch)
+    metrics = update(batch)
     t2 = time.perf_counter()
     if not all(torch.isfinite(p).all() for p in parameters):
         raise NonFiniteError(f"the update of epoch {epoch} produced non-finite parameters{note}")

@@ -82,7 +82,7 @@ def train(train_cfg: TrainConfig, algo_cfg: Any, resume: bool = False, trust_che
     wall = time.perf_counter()
     try:
         for epoch in range(start_epoch + 1, plan.epochs + 1):
-            step = run_epoch(collector, algorithm, policy.parameters(), plan.steps_per_env, epoch)
+            step = run_epoch(collector, algorithm.update, policy.parameters(), plan.steps_per_env, epoch)
             ep = step.batch.episodes
             row = {**episode_columns(epoch, plan.steps_per_epoch, ep),
                    **{f"ep_cost_{a}": c for a, c in step.batch.agent_costs.items()}, **step.metrics,
