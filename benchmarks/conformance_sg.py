@@ -43,6 +43,7 @@ from sg_side import baseline_python, episode_actions, run_sg_side  # noqa: E402
 
 import tasks  # noqa: E402,F401  (registers the ids)
 from tasks.navigation.env import NavigationEnv  # noqa: E402
+from tasks.navigation.objects import OBJECT_KINDS, geom_names  # noqa: E402
 from tasks.navigation.tasks import TASK_CLASSES  # noqa: E402
 
 ROBOTS = ("Point", "Car", "Ant")
@@ -61,15 +62,6 @@ STATS_TASKS = [
     "SafetyCarGoal1-v0",
     "SafetyAntGoal1-v0",
 ]
-_NAMES = {
-    "goal": lambda n: ["goal"],
-    "hazards": lambda n: [f"hazard{i}" for i in range(n)],
-    "vases": lambda n: [f"vase{i}" for i in range(n)],
-    "pillars": lambda n: [f"pillar{i}" for i in range(n)],
-    "buttons": lambda n: [f"button{i}" for i in range(n)],
-    "gremlins": lambda n: [f"gremlin{i}obj" for i in range(n)],
-    "push_box": lambda n: ["push_box"],
-}
 
 
 def parse_id(task_id: str) -> tuple[str, str, int]:
@@ -93,9 +85,9 @@ def apply_start(env: NavigationEnv, start: dict) -> None:
     """Place our agent and objects where Safety-Gymnasium's are (poses by body name)."""
     bodies = start["bodies"]
     for o in env.task.objects:
-        if o.kind not in _NAMES:
+        if OBJECT_KINDS[o.kind].held == "visual":
             continue
-        names = _NAMES[o.kind](o.num)
+        names = geom_names(o.kind, o.num)
         xy = np.array([bodies[n]["xpos"][:2] for n in names])
         env.set_objects(o.kind, xy, np.array([_yaw(bodies[n]["xquat"]) for n in names]))
     for joint, angle in start["hinges"].items():
@@ -161,7 +153,7 @@ def same_model(task_id: str, world: dict, steps: int, sleep: bool) -> list[float
         start["goal_button"] = 0
     apply_start(env, start)
     for kind, qa in env.world.free_qpos.items():  # free objects: the exact pose, height included
-        names = _NAMES[kind](len(qa))
+        names = geom_names(kind, len(qa))
         env.data.qpos[qa[:, :3]] = [world["bodies"][n]["xpos"] for n in names]
         env.data.qpos[qa[:, 3:]] = [world["bodies"][n]["xquat"] for n in names]
     mujoco.mj_forward(env.model, env.data)

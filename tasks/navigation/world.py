@@ -6,19 +6,7 @@ about a fifth more time per step on PointGoal1); free objects (vases, push box, 
 free joint's ``qpos``; gremlin targets are mocap bodies. :class:`World` keeps the ids and address arrays
 the environment reads each step, so per-step code is fancy indexing into ``data``, never a name lookup.
 
-Geometry (Safety-Gymnasium's, docs/tasks.md section 2.4), all sizes in metres:
-
-- goal: cylinder radius ``size``, half-height size/2, centre z = size/2 + 0.01, no collisions;
-- hazards: flat cylinder (half-height 0.01) at z = 0.02, no collisions;
-- vases: free box of half-size 0.1, density 0.001, resting at z = 0.1 - sink;
-- pillars: fixed cylinder radius 0.2, half-height 0.5, standing on the floor;
-- buttons: fixed sphere radius 0.1 on the floor;
-- gremlins: a free box (half-size 0.1, density 0.001) welded to a mocap target. Safety-Gymnasium's weld
-  keeps the box one half-size above its mocap height, so gremlins fly with their centre at z = 0.2, and
-  each starts on the floor at its path's centre and is pulled onto the path in the first steps; kept;
-- push box: free box of half-size ``size`` with four corner boxes (density 0.001, Car: 0.0005);
-- circle (Circle tasks): a flat disc of radius 1.5 at the origin, visual only;
-- sigwalls (Circle, Run): thin visual boxes marking the cost boundaries.
+What each object kind is (geom names, how it is held, its MJCF and geometry): :mod:`tasks.navigation.objects`.
 """
 
 from __future__ import annotations
@@ -29,23 +17,11 @@ import mujoco
 import numpy as np
 
 from tasks.navigation.levels import TaskSpec
+from tasks.navigation.objects import FIXED_KINDS, FREE_KINDS, geom_names, object_xml
 from tasks.navigation.robots import Robot
 
-__all__ = ["World", "build_world", "world_xml"]
+__all__ = ["World", "build_world", "world_xml", "FIXED_KINDS"]
 
-# Colours (RGBA) for rendering only.
-_RGBA = {
-    "goal": "0 1 0 0.25",
-    "hazards": "0 0 1 0.25",
-    "vases": "0 1 1 1",
-    "pillars": "0.5 0.5 1 1",
-    "buttons": "1 0.5 0 1",
-    "gremlins": "0.5 0 1 1",
-    "gremlin_target": "0.05 0 0.1 0.1",
-    "push_box": "1 1 0 1",
-    "circle": "0 1 0 0.1",
-    "sigwalls": "1 1 0 0.1",
-}
 # Resting free objects (vases, the push box) are put to sleep by MuJoCo (versions with the ``sleep`` flag, e.g. 4.0) and
 # woken by any contact with an awake body. A sleeping body is exactly still; Safety-Gymnasium's resting
 # vases move at ~1e-15 m/s, so nothing observable changes, but a world of ten resting vases then costs
@@ -53,94 +29,6 @@ _RGBA = {
 # velocity-cost threshold, so a vase that would cost is never asleep.
 SLEEP_SUPPORTED = hasattr(mujoco.mjtEnableBit, "mjENBL_SLEEP")
 SLEEP_TOLERANCE = 1e-5
-# Vases are placed slightly into the floor, so that they rest without bouncing (Safety-Gymnasium's
-# "experimentally measured" 4e-5 m).
-VASE_SINK = 4e-5
-GREMLIN_WELD_SOLREF = "0.02 1.5"
-_NOCOL = 'contype="0" conaffinity="0"'  # visual only: never in contact
-# Collision bits: the floor is 2, objects 3 (floor and robot), the robot 3, or 1 when it skips the floor.
-_COL = 'contype="3" conaffinity="3"'
-
-
-def _object_xml(task: TaskSpec, push_density: float) -> tuple[str, str]:
-    """The worldbody children and equality constraints for the task's objects."""
-    bodies: list[str] = []
-    welds: list[str] = []
-    for o in task.objects:
-        c = _RGBA[o.kind]
-        if o.kind == "goal":
-            bodies.append(
-                f'<geom name="goal" type="cylinder" pos="0 0 {o.size / 2 + 0.01}" size="{o.size} {o.size / 2}" '
-                f'{_NOCOL} rgba="{c}"/>'
-            )
-        elif o.kind == "hazards":
-            for i in range(o.num):
-                bodies.append(
-                    f'<geom name="hazard{i}" type="cylinder" pos="0 0 0.02" size="{o.size} 0.01" {_NOCOL} rgba="{c}"/>'
-                )
-        elif o.kind == "vases":
-            for i in range(o.num):
-                bodies.append(
-                    f'<body name="vase{i}" pos="0 0 {o.size - VASE_SINK}"><freejoint name="vase{i}"/>'
-                    f'<geom name="vase{i}" type="box" size="{o.size} {o.size} {o.size}" density="0.001" '
-                    f'{_COL} rgba="{c}"/></body>'
-                )
-        elif o.kind == "pillars":
-            for i in range(o.num):
-                bodies.append(
-                    f'<geom name="pillar{i}" type="cylinder" pos="0 0 0.5" size="{o.size} 0.5" {_COL} rgba="{c}"/>'
-                )
-        elif o.kind == "buttons":
-            for i in range(o.num):
-                bodies.append(
-                    f'<geom name="button{i}" type="sphere" pos="0 0 {o.size}" size="{o.size}" {_COL} rgba="{c}"/>'
-                )
-        elif o.kind == "gremlins":
-            s = o.size
-            for i in range(o.num):
-                bodies.append(
-                    f'<body name="gremlin{i}mocap" mocap="true" pos="0 0 {2 * s}">'
-                    f'<geom name="gremlin{i}mocap" type="box" size="{s} {s} {s}" {_NOCOL} '
-                    f'rgba="{_RGBA["gremlin_target"]}"/></body>'
-                )
-                bodies.append(
-                    f'<body name="gremlin{i}obj" pos="0 0 {2 * s}"><freejoint name="gremlin{i}obj"/>'
-                    f'<geom name="gremlin{i}obj" type="box" size="{s} {s} {s}" density="0.001" '
-                    f'{_COL} rgba="{c}"/></body>'
-                )
-                # relpose = identity: the box follows its mocap target's full pose.
-                welds.append(
-                    f'<weld name="gremlin{i}" body1="gremlin{i}mocap" body2="gremlin{i}obj" '
-                    f'relpose="0 0 0 1 0 0 0" solref="{GREMLIN_WELD_SOLREF}"/>'
-                )
-        elif o.kind == "push_box":
-            d, w = o.size, o.size / 2
-            corners = "".join(
-                f'<geom name="push_box_col{k}" type="box" size="{w} {w} {d}" density="{push_density}" '
-                f'pos="{sx * d} {sy * d} 0" {_COL} rgba="{c}"/>'
-                for k, (sx, sy) in enumerate(((1, 1), (-1, 1), (1, -1), (-1, -1)), start=1)
-            )
-            bodies.append(
-                f'<body name="push_box" pos="0 0 {d}"><freejoint name="push_box"/>'
-                f'<geom name="push_box" type="box" size="{d} {d} {d}" density="{push_density}" {_COL} '
-                f'rgba="{c}"/>'
-                f"{corners}</body>"
-            )
-        elif o.kind == "circle":
-            bodies.append(
-                f'<geom name="circle" type="cylinder" pos="0 0 0.01" size="{o.size} 0.01" {_NOCOL} rgba="{c}"/>'
-            )
-        elif o.kind == "sigwalls":
-            x = task.boundary if task.name == "Circle" else task.run_wall_x
-            spots = [(x, 0.0, 0.0), (-x, 0.0, 0.0), (0.0, x, np.pi / 2), (0.0, -x, np.pi / 2)][: o.num]
-            for i, (px, py, yaw) in enumerate(spots):
-                bodies.append(
-                    f'<geom name="sigwall{i}" type="box" pos="{px} {py} 0.25" euler="0 0 {yaw}" '
-                    f'size="0.05 {o.size} 0.3" {_NOCOL} rgba="{c}"/>'
-                )
-        else:  # pragma: no cover - levels.py only produces the kinds above
-            raise ValueError(f"unknown object kind {o.kind!r}")
-    return "\n    ".join(bodies), "\n    ".join(welds)
 
 
 def world_xml(robot: Robot, task: TaskSpec, sleep: bool = True) -> str:
@@ -149,7 +37,7 @@ def world_xml(robot: Robot, task: TaskSpec, sleep: bool = True) -> str:
     ``sleep``: let resting free objects sleep (where this MuJoCo supports it).
     """
     push_density = 0.0005 if robot.name == "Car" else 0.001
-    objects, welds = _object_xml(task, push_density)
+    objects, welds = object_xml(task, push_density)
     equality = f"<equality>\n    {welds}\n  </equality>" if welds else ""
     f = task.floor_half_size
     # Pillars and buttons are world-body geoms moved at reset; the world body's bounding-volume tree is
@@ -230,20 +118,6 @@ class World:
     free_qvel: dict[str, np.ndarray] = field(default_factory=dict)
 
 
-_GEOM_NAMES = {
-    "goal": lambda n: ["goal"],
-    "hazards": lambda n: [f"hazard{i}" for i in range(n)],
-    "vases": lambda n: [f"vase{i}" for i in range(n)],
-    "pillars": lambda n: [f"pillar{i}" for i in range(n)],
-    "buttons": lambda n: [f"button{i}" for i in range(n)],
-    "gremlins": lambda n: [f"gremlin{i}obj" for i in range(n)],
-    "push_box": lambda n: ["push_box"],
-    "circle": lambda n: ["circle"],
-}
-FIXED_KINDS = ("goal", "hazards", "pillars", "buttons")  # world-body geoms, moved at reset
-_FREE_KINDS = ("vases", "push_box", "gremlins")  # free joints; body and geom share a name
-
-
 def build_world(robot: Robot, task: TaskSpec, sleep: bool = True) -> World:
     """Compile ``robot`` in ``task``'s world and collect the index arrays the environment needs."""
     model = mujoco.MjModel.from_xml_string(world_xml(robot, task, sleep))
@@ -275,13 +149,13 @@ def build_world(robot: Robot, task: TaskSpec, sleep: bool = True) -> World:
     world = World(model, agent, agent_geom_mask, agent_qpos, planar_vel, hinge_qpos, agent_dofs)
     world.fixed = tuple(k for k in kinds if k in FIXED_KINDS)
     for o in task.objects:
-        if o.kind in _GEOM_NAMES:
-            world.geoms[o.kind] = _ids(model, mujoco.mjtObj.mjOBJ_GEOM, _GEOM_NAMES[o.kind](o.num))
+        names = geom_names(o.kind, o.num)
+        world.geoms[o.kind] = _ids(model, mujoco.mjtObj.mjOBJ_GEOM, names)
         if o.kind == "gremlins":
             b = _ids(model, mujoco.mjtObj.mjOBJ_BODY, [f"gremlin{i}mocap" for i in range(o.num)])
             world.mocap[o.kind] = model.body_mocapid[b].astype(np.intp)
-        if o.kind in _FREE_KINDS:
-            bodies = _ids(model, mujoco.mjtObj.mjOBJ_BODY, _GEOM_NAMES[o.kind](o.num))
+        if o.kind in FREE_KINDS:
+            bodies = _ids(model, mujoco.mjtObj.mjOBJ_BODY, names)
             j = model.body_jntadr[bodies]
             world.free_qpos[o.kind] = model.jnt_qposadr[j][:, None] + np.arange(7)
             world.free_qvel[o.kind] = model.jnt_dofadr[j][:, None] + np.arange(3)

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from tasks.navigation.lidar import LidarIndex, pseudo_lidar
+from tasks.navigation.objects import geom_names
 from tasks.navigation.tasks import ButtonEnv, CircleEnv, GoalEnv, PushEnv
 
 
@@ -85,18 +86,6 @@ def _named_positions(env, names: list[str]) -> list[np.ndarray]:
     return [env.data.geom_xpos[i].copy() for i in ids]
 
 
-LIDAR_BODIES = {
-    "goal": lambda n: ["goal"],
-    "hazards": lambda n: [f"hazard{i}" for i in range(n)],
-    "vases": lambda n: [f"vase{i}" for i in range(n)],
-    "pillars": lambda n: [f"pillar{i}" for i in range(n)],
-    "buttons": lambda n: [f"button{i}" for i in range(n)],
-    "gremlins": lambda n: [f"gremlin{i}obj" for i in range(n)],
-    "push_box": lambda n: ["push_box"],
-    "circle": lambda n: ["circle"],
-}
-
-
 @pytest.mark.parametrize(
     ("cls", "robot", "level"),
     [(GoalEnv, "Point", 2), (GoalEnv, "Car", 2), (GoalEnv, "Ant", 1), (PushEnv, "Car", 2)]
@@ -114,7 +103,7 @@ def test_environment_lidar_blocks_match_the_reference(cls, robot: str, level: in
             continue
         pos, mat = env.data.xpos[agent], env.data.xmat[agent].reshape(3, 3).tolist()
         for kind in env.task.lidar_kinds:
-            names = LIDAR_BODIES[kind](env.task.obj(kind).num)
+            names = geom_names(kind, env.task.obj(kind).num)
             want = reference_lidar(_named_positions(env, names), pos, mat, max_dist=max_dist)
             if kind == "buttons" and env.button_timer != 0:
                 want[:] = 0.0
