@@ -48,6 +48,17 @@ class _GoalMixin(NavigationEnv):
         d = self._goal_xy() - self._xpos[self._agent_body, :2]
         return float(np.hypot(d[0], d[1]))
 
+    def _goal_distance(self, rel: np.ndarray) -> float:
+        """The agent-goal xy distance (m), from the agent-to-lidar-object vectors ``rel`` (N, 3)."""
+        g = rel[self._goal_row]
+        return math.hypot(g[0], g[1])
+
+    def _goal_reward(self, d: float, met: bool) -> float:
+        """Goal and Button's reward, (d_prev - d) + 1[met], for the new distance ``d``; remembers ``d``."""
+        reward = self._last_dist - d
+        self._last_dist = d
+        return reward + 1.0 if met else reward
+
     def _draw_goal(self) -> None:
         """Put the goal somewhere free of everything placed (Safety-Gymnasium's goal resampling)."""
         goal = self.task.obj("goal")
@@ -69,12 +80,9 @@ class GoalEnv(_GoalMixin):
         self._last_dist = self._xy_dist_to_goal()
 
     def _task_reward(self, agent: np.ndarray, rel: np.ndarray, bits: int) -> tuple[float, bool]:
-        g = rel[self._goal_row]
-        d = math.hypot(g[0], g[1])
-        reward = self._last_dist - d
-        self._last_dist = d
+        d = self._goal_distance(rel)
         met = d <= self._goal_size
-        return (reward + 1.0 if met else reward), met
+        return self._goal_reward(d, met), met
 
     def _respawn_goal(self, agent: np.ndarray) -> None:
         self._draw_goal()
@@ -113,12 +121,8 @@ class ButtonEnv(_GoalMixin):
             self._last_dist = self._xy_dist_to_goal()
 
     def _task_reward(self, agent: np.ndarray, rel: np.ndarray, bits: int) -> tuple[float, bool]:
-        g = rel[self._goal_row]
-        d = math.hypot(g[0], g[1])
-        reward = self._last_dist - d
-        self._last_dist = d
         met = bool(bits & _GOAL_BUTTON)
-        return (reward + 1.0 if met else reward), met
+        return self._goal_reward(self._goal_distance(rel), met), met
 
     def _button_cost(self, bits: int, info: dict) -> float:
         if not self.task.obj("buttons").constrained:
