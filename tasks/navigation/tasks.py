@@ -21,7 +21,9 @@ import math
 import mujoco
 import numpy as np
 
-from tasks.navigation.env import _BUTTON, _GOAL_BUTTON, NavigationEnv
+from tasks.navigation.costs import BUTTON as _BUTTON
+from tasks.navigation.costs import GOAL_BUTTON as _GOAL_BUTTON
+from tasks.navigation.env import NavigationEnv
 from tasks.navigation.layout import sample_point
 
 __all__ = ["GoalEnv", "ButtonEnv", "PushEnv", "CircleEnv", "RunEnv", "TASK_CLASSES"]
