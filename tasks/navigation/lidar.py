@@ -39,12 +39,16 @@ class LidarIndex:
         # (mod n). One extra column maps b = n (theta rounded up to exactly 2 pi) like b = 0.
         b = np.arange(num_bins + 1) % num_bins
         self.bin_table = np.stack([b, (b + 1) % num_bins, (b - 1) % num_bins])
-        # flat offset of each object's group block, repeated for its 3 contributions
-        offset = np.repeat(np.arange(self.num_groups) * num_bins, group_sizes).astype(np.intp)
-        self.offset3 = np.tile(offset, 3)
+        # The flat output index of contribution r of object j in bin b is table[key[r, j] + b]: one gather per
+        # call. table holds, for every (r, group), the group's block offset plus bin_table[r] (n + 1 entries).
+        group = np.repeat(np.arange(self.num_groups), group_sizes).astype(np.intp)
+        block = (np.arange(3)[:, None] * self.num_groups + np.arange(self.num_groups)[None, :]) * (num_bins + 1)
+        self.table = (np.arange(self.num_groups)[None, :, None] * num_bins + self.bin_table[:, None, :]).ravel()
+        self.key = block[:, group]  # (3, num_objects)
         # weights of the 3 contributions, times the reading: row 0 stays 1, rows 1-2 are alpha, 1 - alpha
         self._weights = np.ones((3, self.num_objects))
         self._val = np.empty((3, self.num_objects))
+        self._idx = np.empty((3, self.num_objects), np.intp)
 
 
 def pseudo_lidar(
@@ -85,7 +89,6 @@ def pseudo_lidar(
     np.subtract(f, b, out=w[1])  # alpha: the fractional position inside the bin
     np.subtract(1.0, w[1], out=w[2])
     np.multiply(w, reading, out=val)
-    idx = index.bin_table[:, b].ravel()
-    idx += index.offset3
-    np.maximum.at(out, idx, val.ravel())
+    idx = np.add(index.key, b, out=index._idx)
+    np.maximum.at(out, index.table.take(idx), val)
     return out
