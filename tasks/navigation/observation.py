@@ -91,7 +91,8 @@ class Observer:
 
     def rel_from(self, agent: np.ndarray) -> np.ndarray:
         """(N, 3) vectors from the agent at ``agent`` (3,) to each lidar object, the object's z taken as 0."""
-        rel = self._geom_xpos[self.lidar_geoms] - agent
+        rel = self._geom_xpos.take(self.lidar_geoms, axis=0)
+        rel -= agent
         rel[:, 2] = -agent[2]
         return rel
 
