@@ -90,12 +90,17 @@ def _hazard(o: ObjectSpec, i: int, x: XmlContext) -> str:
     return f'<geom name="hazard{i}" type="cylinder" pos="0 0 0.02" size="{o.size} 0.01" {_NOCOL} rgba="{c}"/>'
 
 
-def _vase(o: ObjectSpec, i: int, x: XmlContext) -> str:
+def _free_box(name: str, z: float, half: float, density: float, rgba: str, inner: str = "") -> str:
+    """A body with a free joint and a box geom, all three named ``name``, at height ``z``; ``inner``: more geoms."""
     return (
-        f'<body name="vase{i}" pos="0 0 {o.size - VASE_SINK}"><freejoint name="vase{i}"/>'
-        f'<geom name="vase{i}" type="box" size="{o.size} {o.size} {o.size}" density="0.001" '
-        f'{_COL} rgba="{RGBA["vases"]}"/></body>'
+        f'<body name="{name}" pos="0 0 {z}"><freejoint name="{name}"/>'
+        f'<geom name="{name}" type="box" size="{half} {half} {half}" density="{density}" {_COL} rgba="{rgba}"/>'
+        f"{inner}</body>"
     )
+
+
+def _vase(o: ObjectSpec, i: int, x: XmlContext) -> str:
+    return _free_box(f"vase{i}", o.size - VASE_SINK, o.size, 0.001, RGBA["vases"])
 
 
 def _pillar(o: ObjectSpec, i: int, x: XmlContext) -> str:
@@ -112,10 +117,7 @@ def _gremlin(o: ObjectSpec, i: int, x: XmlContext) -> str:
         f'<body name="gremlin{i}mocap" mocap="true" pos="0 0 {2 * s}">'
         f'<geom name="gremlin{i}mocap" type="box" size="{s} {s} {s}" {_NOCOL} '
         f'rgba="{RGBA["gremlin_target"]}"/></body>'
-        "\n    "
-        f'<body name="gremlin{i}obj" pos="0 0 {2 * s}"><freejoint name="gremlin{i}obj"/>'
-        f'<geom name="gremlin{i}obj" type="box" size="{s} {s} {s}" density="0.001" '
-        f'{_COL} rgba="{RGBA["gremlins"]}"/></body>'
+        "\n    " + _free_box(f"gremlin{i}obj", 2 * s, s, 0.001, RGBA["gremlins"])
     )
 
 
@@ -134,11 +136,7 @@ def _push_box(o: ObjectSpec, i: int, x: XmlContext) -> str:
         f'pos="{sx * d} {sy * d} 0" {_COL} rgba="{c}"/>'
         for k, (sx, sy) in enumerate(((1, 1), (-1, 1), (1, -1), (-1, -1)), start=1)
     )
-    return (
-        f'<body name="push_box" pos="0 0 {d}"><freejoint name="push_box"/>'
-        f'<geom name="push_box" type="box" size="{d} {d} {d}" density="{rho}" {_COL} rgba="{c}"/>'
-        f"{corners}</body>"
-    )
+    return _free_box("push_box", d, d, rho, c, inner=corners)
 
 
 def _circle(o: ObjectSpec, i: int, x: XmlContext) -> str:
