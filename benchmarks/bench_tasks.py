@@ -7,10 +7,14 @@ interpreter (``CMDP_BASELINE_PYTHON``, default ``.baseline310/bin/python``, buil
 ``benchmarks/make_baseline_venv.sh``), as a separate process, one task after the other, so the two never
 compete for a core; ours is timed just before and just after Safety-Gymnasium's run of the same task and
 keeps its best block (the machine is shared). Without a baseline the SG column is skipped with a note.
+Beside each rate, MuJoCo alone on the same model (``mj_step`` x SUBSTEPS with the same actions, no lidar,
+costs, observation or wrappers) and the difference: the time the environment adds on top of the physics.
 
     .venv/bin/python benchmarks/bench_tasks.py                      # headline tasks, both sides
     .venv/bin/python benchmarks/bench_tasks.py --all --sg-tasks ""  # every id, ours only
     .venv/bin/python benchmarks/bench_tasks.py --tasks SafetyPointGoal1-v0 --steps 5000 --json out.json
+    .venv/bin/python benchmarks/bench_tasks.py --tasks SafetyPointGoal1-v0,SafetyPointButton1-v0,SafetyCarGoal1-v0 \
+        --repeats 5                                                 # issue 13's three tasks
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ import time
 from pathlib import Path
 
 import gymnasium
+import mujoco
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -32,6 +37,7 @@ from sg_side import baseline_python, run_sg_side  # noqa: E402
 
 import tasks  # noqa: E402,F401  (registers the ids)
 from tasks.navigation import navigation_ids  # noqa: E402
+from tasks.navigation.env import SUBSTEPS  # noqa: E402
 
 # The tasks with a published Safety-Gymnasium rate on this kind of machine (docs/anchors.md), and Push.
 HEADLINE = [
@@ -77,6 +83,29 @@ def bench_ours(task_id: str, steps: int, repeats: int, seed: int) -> tuple[float
     return steps / best, (float(np.median(resets)) if resets else None)
 
 
+def bench_mujoco(task_id: str, steps: int, repeats: int, seed: int) -> float:
+    """Best-of-``repeats`` seconds per environment step of MuJoCo alone on ``task_id``'s model.
+
+    The same random actions written to ``ctrl``, then ``mj_step`` x SUBSTEPS: the physics every step must pay;
+    a step's time minus this is what the environment adds (lidar, costs, observation, info, wrappers).
+    """
+    env = gymnasium.make(task_id)
+    env.reset(seed=seed)
+    m, d = env.unwrapped.model, env.unwrapped.data
+    rng = np.random.default_rng(seed)
+    actions = rng.uniform(env.action_space.low, env.action_space.high, size=(steps,) + env.action_space.shape)
+    best = math.inf
+    for _ in range(repeats):
+        env.reset(seed=seed)
+        t0 = time.perf_counter()
+        for a in actions:
+            d.ctrl[:] = a
+            mujoco.mj_step(m, d, SUBSTEPS)
+        best = min(best, time.perf_counter() - t0)
+    env.close()
+    return best / steps
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--tasks", default=",".join(HEADLINE), help="comma-separated ids (ours)")
@@ -102,7 +131,9 @@ def main(argv: list[str] | None = None) -> int:
     ours: dict[str, float] = {}
     sg: dict[str, float] = {}
     resets: dict[str, dict[str, float | None]] = {}
+    physics: dict[str, float] = {}
     for tid in ids:
+        physics[tid] = bench_mujoco(tid, args.steps, args.repeats, args.seed)
         ours[tid], r_ours = bench_ours(tid, args.steps, args.repeats, args.seed)
         resets[tid] = {"ours": r_ours}
         if py is not None and tid in sg_ids:
@@ -126,12 +157,17 @@ def main(argv: list[str] | None = None) -> int:
         return 1.0 / (1.0 / rate + reset_s / gymnasium.spec(tid).max_episode_steps)
 
     print(f"\n{note}; best of {args.repeats} blocks; ours {args.steps}, SG {args.sg_steps} steps per block")
-    print("steps/s: env.step only (resets timed apart); incl. resets: one reset per full-length episode\n")
-    print("| task | ours | SG | ratio | ours incl. resets | SG incl. resets | ratio | reset ms ours / SG | SG anchor |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("steps/s: env.step only (resets timed apart); incl. resets: one reset per full-length episode")
+    print(f"us/step: ours per step, MuJoCo alone (mj_step x {SUBSTEPS}, same model and actions), ours minus MuJoCo\n")
+    print(
+        "| task | ours | SG | ratio | ours incl. resets | SG incl. resets | ratio | reset ms ours / SG "
+        "| us/step ours / MuJoCo / added | SG anchor |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for tid in ids:
         s, r = sg.get(tid), resets[tid]
         o_inc, s_inc = with_resets(ours[tid], r.get("ours"), tid), with_resets(s, r.get("sg"), tid)
+        us, phys = 1e6 / ours[tid], 1e6 * physics[tid]
         cells = [
             f"{ours[tid]:.0f}",
             f"{s:.0f}" if s else "-",
@@ -140,11 +176,12 @@ def main(argv: list[str] | None = None) -> int:
             f"{s_inc:.0f}" if s_inc else "-",
             f"{o_inc / s_inc:.1f}x" if s_inc else "-",
             f"{ms(r.get('ours'))} / {ms(r.get('sg'))}",
+            f"{us:.1f} / {phys:.1f} / {us - phys:.1f}",
             str(SG_PUBLISHED.get(tid, "-")),
         ]
         print(f"| {tid} | " + " | ".join(cells) + " |")
     if args.json:
-        out = {"note": note, "ours": ours, "sg": sg, "reset_s": resets}
+        out = {"note": note, "ours": ours, "sg": sg, "reset_s": resets, "mujoco_s_per_step": physics}
         Path(args.json).write_text(json.dumps(out, indent=1))
     return 0
 
