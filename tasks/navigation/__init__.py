@@ -31,6 +31,16 @@ Observation (float64), in this order (``env.unwrapped.obs_slices`` gives the sli
    ============  ==============================================  =====  ====  ====
 
 The action is a float64 Box with the actuators' control range (Point, Car: 2 in [-1, 1]; Ant: 8).
+
+Modules, in the order a step's data flows through them:
+
+- ``levels.py`` (what each task holds), ``robots.py`` (the robots' MJCF), ``objects.py`` (the object kinds:
+  geom names, how each is held, its MJCF), ``world.py`` (one compiled model and its index arrays);
+- ``layout.py`` (rejection sampling of a layout), ``placement.py`` (writing poses into the model and data,
+  gremlin motion);
+- ``env.py`` (``NavigationEnv``: reset and step), ``observation.py`` with ``lidar.py`` (sensor block and
+  pseudo-lidar), ``costs.py`` (shared cost terms), ``render.py`` (images);
+- ``tasks.py`` (Goal, Button, Push, Circle, Run: reward, goal test, respawn, their own cost terms).
 """
 
 from __future__ import annotations
