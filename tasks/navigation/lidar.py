@@ -49,6 +49,9 @@ class LidarIndex:
         self._weights = np.ones((3, self.num_objects))
         self._val = np.empty((3, self.num_objects))
         self._idx = np.empty((3, self.num_objects), np.intp)
+        # scratch for the egocentric vectors and their views (x, y columns), reused every call
+        self._ego = np.empty((self.num_objects, 2))
+        self._x, self._y = self._ego[:, 0], self._ego[:, 1]
 
 
 def pseudo_lidar(
@@ -63,7 +66,7 @@ def pseudo_lidar(
     Args:
         rel: (N, 3) world vectors from the agent to each object, ``(p_x - a_x, p_y - a_y, -a_z)``, grouped
             contiguously in the order ``index`` was built with.
-        mat: (3, 3) agent rotation matrix (body to world, MuJoCo's ``xmat``).
+        mat: (3, 3) agent rotation matrix (body to world, MuJoCo's ``xmat``), or its first two columns (3, 2).
         index: the groups' index arrays.
         max_dist: lidar range (m).
         out: optional zero-filled (num_groups * num_bins,) array to write into.
@@ -73,9 +76,8 @@ def pseudo_lidar(
     if index.num_objects == 0:
         return out
     n = index.num_bins
-    ego = rel @ mat[:, :2]
-    x = ego[:, 0]
-    y = ego[:, 1]
+    np.matmul(rel, mat[:, :2], out=index._ego)
+    x, y = index._x, index._y
     reading = np.hypot(x, y)
     reading *= -1.0 / max_dist
     reading += 1.0

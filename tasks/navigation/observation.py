@@ -40,6 +40,10 @@ class Observer:
         self.task = task
         self._sensordata, self._xmat, self._geom_xpos = data.sensordata, data.xmat, data.geom_xpos
         self._agent_body = world.agent_body
+        self._mat = data.xmat[world.agent_body].reshape(3, 3)  # a view: the agent's rotation, always current
+        if not np.shares_memory(self._mat, data.xmat):  # pragma: no cover - xmat rows are contiguous
+            raise AssertionError("the agent's xmat is not a view into MjData")
+        self._max_dist = task.lidar_max_dist
         # Sensor block: obs[dst] = sensordata[src] for raw entries, plus sin/cos and quaternion blocks.
         src, dst, sin_src, sin_dst, quats = [], [], [], [], []
         slices: dict[str, slice] = {}
@@ -111,6 +115,5 @@ class Observer:
             for adr, k in self._quats:
                 mujoco.mju_quat2Mat(self._quat_buf, sd[adr : adr + 4])
                 obs[k : k + 9] = self._quat_buf
-        mat = self._xmat[self._agent_body].reshape(3, 3)
-        pseudo_lidar(rel, mat, self._lidar_index, self.task.lidar_max_dist, out=obs[self.lidar_start :])
+        pseudo_lidar(rel, self._mat, self._lidar_index, self._max_dist, out=obs[self.lidar_start :])
         return obs
