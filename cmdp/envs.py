@@ -51,7 +51,7 @@ def make_env(task: str, /, **env_kwargs: Any) -> gym.Env:
 
 
 def make_vector_env(task: str, num_envs: int, mode: str = "sync", wrapper: Callable[[gym.Env], gym.Env] | None = None,
-                    **env_kwargs) -> gym.vector.VectorEnv:
+                    **env_kwargs) -> gym.vector.SyncVectorEnv | gym.vector.AsyncVectorEnv:
     """``num_envs`` copies of ``task`` (a registered id or ``module.path:callable``, :func:`make_env`) that reset
     themselves in the same step an episode ends (``AutoresetMode.SAME_STEP``): the final observation and info
     of an ended episode come in ``infos["final_obs"]`` / ``infos["final_info"]``. ``wrapper`` (e.g. the safety

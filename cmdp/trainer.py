@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 import torch
 
@@ -93,7 +94,9 @@ def train(train_cfg: TrainConfig, algo_cfg: Any, resume: bool = False, trust_che
     agent = make_actor_critic(envs.single_observation_space, envs.single_action_space, train_cfg.hidden,
                               train_cfg.activation, train_cfg.log_std_init, n_costs=train_cfg.n_costs)
     distributed.broadcast_module(agent)
-    obs_shape = envs.single_observation_space.shape
+    obs_space = envs.single_observation_space
+    assert isinstance(obs_space, gym.spaces.Box)  # make_actor_critic refused any other observation space
+    obs_shape = obs_space.shape
     normalizer = RunningNormalizer(obs_shape) if train_cfg.obs_normalize else IdentityNormalizer(obs_shape)
     algorithm = algorithm_class(train_cfg.algo)(agent, algo_cfg, train_cfg)
 
@@ -121,7 +124,7 @@ def train(train_cfg: TrainConfig, algo_cfg: Any, resume: bool = False, trust_che
         print(f"run directory: {run_dir}  (cost: {train_cfg.cost_form} episode sum, limit "
               + (f"{train_cfg.cost_limit})" if keys == ("cost",) else f"{limits}; ep_cost is their sum)"))
 
-    def state(epoch: int, ranks: list[dict[str, Any]]) -> dict[str, Any]:
+    def checkpoint_state(epoch: int, ranks: list[dict[str, Any]]) -> dict[str, Any]:
         return {"epoch": epoch, "agent": agent.state_dict(), "algorithm": algorithm.state_dict(),
                 "normalizer": normalizer.state_dict(), **ranks[0], "ranks": ranks, "train_config": train_cfg,
                 "algo_config": algo_cfg}
@@ -145,7 +148,7 @@ def train(train_cfg: TrainConfig, algo_cfg: Any, resume: bool = False, trust_che
                 ranks = distributed.all_gather_object({"torch_rng": torch.get_rng_state(),
                                                        "recent_episodes": list(collector.recent)})
                 if distributed.is_main():
-                    save_checkpoint(run_dir, epoch, state(epoch, ranks))
+                    save_checkpoint(run_dir, epoch, checkpoint_state(epoch, ranks))
                 saved = epoch
     finally:  # a killed run keeps its last checkpoint and every logged row; --resume continues from there
         bar.close()
@@ -209,7 +212,7 @@ def per_key_costs(train: TrainConfig, episodes: Any) -> dict[str, float]:
     return out
 
 
-def _safety_metrics(envs: object) -> dict[str, float]:
+def _safety_metrics(envs: gym.vector.SyncVectorEnv | gym.vector.AsyncVectorEnv) -> dict[str, float]:
     """The safety layer's epoch: mean |a' - a|, fraction of steps it changed the action, mean active
     constraints, steps with contradicting constraints (summed over envs and ranks)."""
     stats = distributed.all_reduce_sum(torch.from_numpy(np.sum(envs.call("pop_stats"), axis=0))).numpy()

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import torch
@@ -42,7 +42,9 @@ class Algorithm:
     def __init__(self, agent: ActorCritic, config: Any, train: TrainConfig) -> None:
         self.agent, self.config, self.train = agent, config, train
 
-    def update(self, batch: Batch) -> dict[str, float]:
+    def update(self, batch: Batch) -> Mapping[str, float | str]:
+        """One update on ``batch``; returns its log columns (numbers, and status words such as the
+        second-order step's case). A Mapping, so that an override may return the narrower dict[str, float]."""
         raise NotImplementedError
 
     def state_dict(self) -> dict[str, Any]:
@@ -76,6 +78,11 @@ def measured_costs(batch: Batch, train: TrainConfig) -> tuple[float, ...]:
     return episodes.costs if train.cost_form == "undiscounted" else episodes.discounted_costs
 
 
+def multiplier_list(lam: float | Sequence[float]) -> list[float]:
+    """The multipliers ``lam`` as a list (one number is one multiplier)."""
+    return [float(lam)] if isinstance(lam, float | int) else [float(v) for v in lam]
+
+
 def lagrangian_advantage(adv: torch.Tensor, adv_c: torch.Tensor, lam: float | Sequence[float]) -> torch.Tensor:
     """(A - lam A_c) / (1 + lam): the Lagrangian's advantage, rescaled so its size does not grow with lam.
 
@@ -84,7 +91,7 @@ def lagrangian_advantage(adv: torch.Tensor, adv_c: torch.Tensor, lam: float | Se
     if adv_c.ndim == 1:
         lam = lam if isinstance(lam, float | int) else float(lam[0])
         return (adv - lam * adv_c) / (1.0 + lam)
-    lams = torch.as_tensor(list(lam), dtype=adv.dtype)
+    lams = torch.as_tensor(multiplier_list(lam), dtype=adv.dtype)
     return (adv - adv_c @ lams) / (1.0 + float(lams.sum()))
 
 

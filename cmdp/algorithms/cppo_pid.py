@@ -20,6 +20,7 @@ Defaults: kp 0.1, ki 0.01, kd 0.01, delay 10, EMA 0.95 for both, penalty_max 100
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -30,6 +31,7 @@ from cmdp.algorithms.base import (
     constraint_columns,
     lagrangian_advantage,
     measured_costs,
+    multiplier_list,
     ppo_clip_loss,
 )
 from cmdp.algorithms.first_order import FirstOrderConfig, MinibatchOptimizer
@@ -37,7 +39,7 @@ from cmdp.batch import Batch
 from cmdp.config import TrainConfig, setting
 from cmdp.errors import BadInputError
 from cmdp.policies import ActorCritic
-from cmdp.solvers.multipliers import MultiplierVector, PIDMultiplier, make_multiplier
+from cmdp.solvers.multipliers import MultiplierVector, PIDMultiplier
 from cmdp.surrogates.objectives import surrogate_values
 
 
@@ -60,8 +62,8 @@ class CPPOPIDConfig(FirstOrderConfig):
 
     def make_multiplier(self) -> PIDMultiplier:
         try:
-            return make_multiplier(
-                "pid", kp=self.pid_kp, ki=self.pid_ki, kd=self.pid_kd, d_delay=self.pid_d_delay,
+            return PIDMultiplier(
+                kp=self.pid_kp, ki=self.pid_ki, kd=self.pid_kd, d_delay=self.pid_d_delay,
                 pid_delta_p_ema_alpha=self.pid_delta_p_ema_alpha,
                 pid_delta_d_ema_alpha=self.pid_delta_d_ema_alpha, sum_norm=self.pid_sum_norm,
                 diff_norm=self.pid_diff_norm, penalty_max=self.penalty_max, init=self.lagrangian_init)
@@ -69,19 +71,20 @@ class CPPOPIDConfig(FirstOrderConfig):
             raise BadInputError(f"bad CPPO-PID setting: {err}") from err
 
 
-def pid_advantage(adv: torch.Tensor, adv_c: torch.Tensor, lam: float | list[float], sum_norm: bool,
+def pid_advantage(adv: torch.Tensor, adv_c: torch.Tensor, lam: float | Sequence[float], sum_norm: bool,
                   diff_norm: bool) -> torch.Tensor:
     """The advantage PPO maximises for multiplier ``lam`` (m multipliers when ``adv_c`` is [N, m]; see the
     module docstring)."""
     if adv_c.ndim == 2:
         if sum_norm:
             return lagrangian_advantage(adv, adv_c, lam)
-        return adv - adv_c @ torch.as_tensor(list(lam), dtype=adv.dtype)
+        return adv - adv_c @ torch.as_tensor(multiplier_list(lam), dtype=adv.dtype)
+    one = lam if isinstance(lam, float | int) else float(lam[0])
     if diff_norm:
-        return (1.0 - lam) * adv - lam * adv_c
+        return (1.0 - one) * adv - one * adv_c
     if sum_norm:
-        return lagrangian_advantage(adv, adv_c, lam)
-    return adv - lam * adv_c
+        return lagrangian_advantage(adv, adv_c, one)
+    return adv - one * adv_c
 
 
 class CPPOPID(Algorithm):

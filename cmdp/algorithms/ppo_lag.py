@@ -28,6 +28,7 @@ from cmdp.algorithms.base import (
     constraint_columns,
     lagrangian_advantage,
     measured_costs,
+    multiplier_list,
     ppo_clip_loss,
 )
 from cmdp.algorithms.first_order import FirstOrderConfig, MinibatchOptimizer
@@ -90,7 +91,7 @@ def reward_clipped_lagrangian_loss(logp: torch.Tensor, old_logp: torch.Tensor, a
         total = float(lam) if isinstance(lam, float | int) else float(lam[0])
         cost = total * ((ratio * adv_c).mean() - adv_c.mean())
     else:
-        lams = torch.as_tensor(list(lam), dtype=adv_c.dtype)
+        lams = torch.as_tensor(multiplier_list(lam), dtype=adv_c.dtype)
         cost = ((ratio[:, None] * adv_c).mean(0) - adv_c.mean(0)) @ lams
         total = float(lams.sum())
     return (clipped_surrogate_loss(logp, old_logp, adv, clip) + cost) / (1.0 + total)

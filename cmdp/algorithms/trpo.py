@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -34,7 +35,9 @@ def natural_gradient_step(data: SurrogateData, directions: NaturalDirections,
 
 
 class TRPO(SecondOrderAlgorithm):
-    Config = TRPOConfig
+    # ClassVar[type], as on Algorithm: a subclass's config mixes in more settings dataclasses, whose fields come
+    # first in its constructor, so it is no type[TRPOConfig] as a callable
+    Config: ClassVar[type] = TRPOConfig
     needs_cost_direction = False
     max_constraints = None  # it ignores the costs: any number are logged
 

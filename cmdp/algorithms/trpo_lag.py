@@ -19,9 +19,8 @@ import torch
 
 from cmdp.algorithms.base import constraint_columns, lagrangian_advantage, measured_costs
 from cmdp.algorithms.ppo_lag import LagrangeConfig
-from cmdp.algorithms.second_order import SecondOrderConfig
 from cmdp.algorithms.subproblem import ProposedStep
-from cmdp.algorithms.trpo import TRPO
+from cmdp.algorithms.trpo import TRPO, TRPOConfig
 from cmdp.batch import Batch
 from cmdp.config import TrainConfig
 from cmdp.policies import ActorCritic
@@ -30,9 +29,9 @@ from cmdp.surrogates import NaturalDirections, SurrogateData
 
 
 @dataclass
-class TRPOLagConfig(SecondOrderConfig, LagrangeConfig):
+class TRPOLagConfig(TRPOConfig, LagrangeConfig):
     def validate(self) -> None:
-        SecondOrderConfig.validate(self)
+        TRPOConfig.validate(self)
         self.make_multiplier()
 
 

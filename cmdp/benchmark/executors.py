@@ -52,23 +52,29 @@ def _was_running(cell: Cell, token: str) -> bool:
     return path.exists() and path.read_text() == token
 
 
+def _spawn_pool(workers: int) -> ProcessPoolExecutor:
+    """A pool of ``workers`` spawned processes, a fresh process per run (3.11+; on 3.10 spawned workers are
+    reused, which the runs tolerate)."""
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("spawn")
+    if sys.version_info >= (3, 11):
+        return ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
+                                   max_tasks_per_child=1)
+    return ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker)
+
+
 def run_local(cells: list[Cell], workers: int, report: Report, run_fn: RunFn = execute) -> list[CellResult]:
     """Run ``cells`` in a pool of ``workers`` spawned processes, a fresh one per cell. If a worker process
     dies (a crash, not an exception) the pool breaks: the cells it was running are charged an attempt and
     everything unfinished goes to a fresh pool; a cell is failed after ``MAX_ATTEMPTS`` such deaths."""
-    import multiprocessing
-
     results: dict[str, CellResult] = {}
     attempts = {c.name: 0 for c in cells}
     pending = list(cells)
     while pending:
         token = uuid.uuid4().hex
         retry: list[Cell] = []
-        ctx = multiprocessing.get_context("spawn")
-        # a fresh process per run (3.11+; on 3.10 spawned workers are reused, which the runs tolerate)
-        fresh = {"max_tasks_per_child": 1} if sys.version_info >= (3, 11) else {}
-        with ProcessPoolExecutor(max_workers=max(1, min(workers, len(pending))), mp_context=ctx,
-                                 initializer=_init_worker, **fresh) as pool:
+        with _spawn_pool(max(1, min(workers, len(pending)))) as pool:
             futures = {pool.submit(run_fn, cell, token): cell for cell in pending}
             remaining = set(futures)
             while remaining:
@@ -108,7 +114,9 @@ def run_ray(cells: list[Cell], workers: int | None, report: Report,
         ray.init(address=os.environ.get("RAY_ADDRESS") or None)
     remote = ray.remote(num_cpus=1, max_retries=MAX_ATTEMPTS - 1)(run_fn)
     token = uuid.uuid4().hex
-    queue, in_flight, results = list(cells), {}, {}
+    queue = list(cells)
+    in_flight: dict[object, Cell] = {}  # Ray's ObjectRef -> its cell
+    results: dict[str, CellResult] = {}
     limit = workers or len(cells)
     while queue or in_flight:
         while queue and len(in_flight) < limit:

@@ -126,6 +126,11 @@ def _algo_fields(algos: list[str]) -> tuple[dict[str, set[str] | Exception], set
     return found, uses_solver
 
 
+def _loaded_fields(found: set[str] | Exception) -> set[str]:
+    """An algorithm's Config field names from ``_algo_fields``; none when its import failed."""
+    return found if isinstance(found, set) else set()
+
+
 def _check_keys(layer: dict[str, Any], where: str, valid: set[str]) -> None:
     for key in layer:
         if key in RESERVED_KEYS:
@@ -143,8 +148,8 @@ def plan_cells(grid: Grid, out_dir: str | Path, cli_settings: dict[str, Any] | N
 
     algos, tasks, seeds = _unique(grid.algos), _unique(grid.tasks), _unique(int(s) for s in grid.seeds)
     solvers = _unique(grid.solvers) or ["analytic"]
-    for what, values in (("algorithms", algos), ("tasks", tasks), ("seeds", seeds)):
-        if not values:
+    for what, axis in (("algorithms", algos), ("tasks", tasks), ("seeds", seeds)):
+        if not axis:
             raise BadInputError(f"the grid has no {what}; give at least one")
     for algo in algos:
         if algo not in ALGORITHMS:
@@ -154,7 +159,7 @@ def plan_cells(grid: Grid, out_dir: str | Path, cli_settings: dict[str, Any] | N
             raise choice_error("solver backend", solver, list(BACKEND_MODULES))
     train_keys = _field_names(TrainConfig)
     fields, solver_algos = _algo_fields(algos)
-    known = train_keys.union(*(f for f in fields.values() if isinstance(f, set)))
+    known = train_keys.union(*(_loaded_fields(f) for f in fields.values()))
     cli_settings = dict(cli_settings or {})
     _check_keys(grid.settings, "settings", known)
     _check_keys(cli_settings, "--set", known)
@@ -163,13 +168,13 @@ def plan_cells(grid: Grid, out_dir: str | Path, cli_settings: dict[str, Any] | N
     for algo, layer in grid.algo_settings.items():
         if algo not in algos:
             raise choice_error("algorithm in algo_settings (not in the grid's algos)", algo, algos)
-        valid = train_keys | (fields[algo] if isinstance(fields[algo], set) else set())
+        valid = train_keys | _loaded_fields(fields[algo])
         _check_keys(layer, f"algo_settings[{algo!r}]", valid)
 
     runs = Path(out_dir) / RUNS_FOLDER
     cells = []
     for algo in algos:
-        algo_keys = fields[algo] if isinstance(fields[algo], set) else set()
+        algo_keys = _loaded_fields(fields[algo])
         for task in tasks:
             merged = {**grid.settings, **grid.task_settings.get(task, {}), **grid.algo_settings.get(algo, {}),
                       **cli_settings}

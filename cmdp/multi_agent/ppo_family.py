@@ -12,7 +12,7 @@ update order and the advantage each agent maximises.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import torch
 
@@ -64,7 +64,9 @@ def concat_batches(batches: list[Batch]) -> Batch:
 class MultiAgentPPO(MultiAgentAlgorithm):
     """Per-agent clipped-surrogate updates, simultaneous or sequential (see the module docstring)."""
 
-    Config = MultiAgentPPOConfig
+    # ClassVar[type], as on Algorithm: a subclass's config mixes in more settings dataclasses, whose fields come
+    # first in its constructor, so it is no type[MultiAgentPPOConfig] as a callable
+    Config: ClassVar[type] = MultiAgentPPOConfig
 
     def __init__(self, policy: MultiAgentPolicy, config: Any, train: TrainConfig) -> None:
         super().__init__(policy, config, train)

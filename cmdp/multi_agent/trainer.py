@@ -13,11 +13,11 @@ from typing import Any
 import torch
 
 from cmdp import distributed
-from cmdp.algorithms import algorithm_class
 from cmdp.checkpoint import save_checkpoint
 from cmdp.config import TrainConfig, save_run_config
 from cmdp.errors import BadInputError
 from cmdp.logger import ProgressBar, ProgressLog
+from cmdp.multi_agent.algorithm import multi_agent_class
 from cmdp.multi_agent.envs import make_parallel_envs
 from cmdp.multi_agent.policy import make_multi_agent_policy, state_space_of
 from cmdp.multi_agent.sampler import MultiAgentCollector
@@ -50,7 +50,7 @@ def train(train_cfg: TrainConfig, algo_cfg: Any, resume: bool = False, trust_che
         print(f"no checkpoint in {run_dir}: starting from scratch")
     torch.set_num_threads(train_cfg.torch_threads)
     seed_everything(train_cfg.seed)
-    cls = algorithm_class(train_cfg.algo)
+    cls = multi_agent_class(train_cfg.algo)
     envs = make_parallel_envs(train_cfg.task, train_cfg.num_envs, **train_cfg.env_kwargs())
     policy = make_multi_agent_policy(envs[0], train_cfg.hidden, train_cfg.activation, train_cfg.log_std_init,
                                      cls.critic_input, getattr(algo_cfg, "share_actors", False))

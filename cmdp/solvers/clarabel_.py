@@ -9,6 +9,8 @@ coordinates, the Cholesky factor of H in the full space).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+from typing import Protocol
 
 import clarabel
 import numpy as np
@@ -29,6 +31,14 @@ _STALLED = ("AlmostSolved", "InsufficientProgress", "NumericalError", "MaxIterat
 # An almost-certain infeasibility is taken as one: the driver then checks that the recovery step does
 # violate a constraint.
 _INFEASIBLE = ("PrimalInfeasible", "AlmostPrimalInfeasible")
+
+
+class _Solution(Protocol):
+    """What this module reads of Clarabel's DefaultSolution (primal x, cone duals z, the status enum)."""
+
+    x: Sequence[float]
+    z: Sequence[float]
+    status: object
 
 
 def _settings(options: dict[str, object], tightened: bool = True) -> clarabel.DefaultSettings:
@@ -54,7 +64,7 @@ def _factor(metric: Metric) -> sp.csc_matrix:
 
 def _run(
     P: sp.spmatrix, q: np.ndarray, A: sp.spmatrix, b: np.ndarray, cones: list, options: dict[str, object]
-) -> tuple[object, str]:
+) -> tuple[_Solution, str]:
     """Solve; if the tightened defaults stall (and the caller set no options), retry at Clarabel's own."""
     data = (sp.triu(P, format="csc"), q, sp.csc_matrix(A), b, cones)
     sol = clarabel.DefaultSolver(*data, _settings(options)).solve()

@@ -206,7 +206,7 @@ class PIDMultiplier:
     def load_state_dict(self, d: dict[str, Any]) -> None:
         _check_kind(d, "pid")
         cfg = d["config"]
-        self.__init__(**cfg, init=float(d["integral"]))  # re-validates the configuration
+        PIDMultiplier.__init__(self, **cfg, init=float(d["integral"]))  # re-validates the configuration
         self._lam, self._delta_p, self._cost_d = float(d["lam"]), float(d["delta_p"]), float(d["cost_d"])
         self._cost_history = deque((float(v) for v in d["cost_history"]), maxlen=self.d_delay)
 

@@ -8,6 +8,7 @@ offers no CPO trust-region problem.
 from __future__ import annotations
 
 import math
+from typing import Protocol
 
 import numpy as np
 import osqp
@@ -30,6 +31,19 @@ DEFAULT_SETTINGS = {
     "max_iter": 20_000,
     "verbose": False,
 }
+
+
+class _Info(Protocol):
+    status: str
+    status_val: int
+
+
+class _Result(Protocol):
+    """What this module reads of OSQP's solve() result: primal x, constraint duals y, the info record."""
+
+    x: np.ndarray
+    y: np.ndarray
+    info: _Info
 
 
 def _action_qp(mu: np.ndarray, G: np.ndarray, h: np.ndarray,
@@ -100,7 +114,7 @@ class OSQPBackend(Backend):
 
 
 def _osqp(P: sp.csc_matrix, q: np.ndarray, A: sp.csc_matrix, lower: np.ndarray, upper: np.ndarray,
-          options: dict[str, object]) -> object:
+          options: dict[str, object]) -> _Result:
     solver = osqp.OSQP()
     try:
         solver.setup(sp.triu(P, format="csc"), q, A, lower, upper, **{**ACTION_SETTINGS, **options})

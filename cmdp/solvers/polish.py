@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+from typing import TypeVar
 
 import numpy as np
 import scipy.optimize
@@ -32,9 +33,16 @@ _KKT_TOL = 1e-9  # the polished point must satisfy the KKT conditions to this (r
 _NEAR_RAW = 1e-2  # ... and lie this close (relative to the problem's size) to the solver's answer
 _ENUMERATE_UP_TO = 6  # constraints; with more, only the guessed active sets are tried
 
+T = TypeVar("T")
+
 
 def _scales(B: np.ndarray, c: np.ndarray, rho: float) -> np.ndarray:
     return np.maximum(np.linalg.norm(B, axis=1) * rho + np.abs(c), 1e-300)
+
+
+def _indices(mask: np.ndarray) -> tuple[int, ...]:
+    """The positions where ``mask`` holds, as Python ints (an active set)."""
+    return tuple(int(i) for i in np.flatnonzero(mask))
 
 
 def _lstsq(A: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -49,7 +57,7 @@ def _multipliers(A_T: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     return scipy.optimize.nnls(A_T, rhs)[0]
 
 
-def _unique(sets: list) -> list:
+def _unique(sets: list[T]) -> list[T]:
     return list(dict.fromkeys(sets))
 
 
@@ -64,9 +72,8 @@ def _candidate_sets(m: int, guesses: list[tuple[int, ...]]) -> list[tuple[int, .
 
 def _polished(raw: Primitive, y: np.ndarray, nu: np.ndarray, lam: float | None = None) -> Primitive:
     """The raw answer replaced by its certified polish (multipliers clipped at 0; lam kept when not given)."""
-    changes = {} if lam is None else {"lam": float(lam)}
-    return dataclasses.replace(raw, y=y, nu=np.maximum(nu, 0.0), status=f"{raw.status}; polished", polished=True,
-                               ok=True, **changes)
+    return dataclasses.replace(raw, y=y, lam=raw.lam if lam is None else float(lam), nu=np.maximum(nu, 0.0),
+                               status=f"{raw.status}; polished", polished=True, ok=True)
 
 
 def _rejected(raw: Primitive) -> Primitive:
@@ -86,7 +93,7 @@ def _equality_lp(
     """max g.u s.t. B_A u = -c_A and |u| = rho (trust) or the minimum-norm such u (not trust)."""
     k = g.size
     if B_A.shape[0] == 0:
-        norm_g = np.linalg.norm(g)
+        norm_g = float(np.linalg.norm(g))
         if not trust or norm_g == 0:
             return (np.zeros(k), 0.0, np.zeros(0)) if norm_g == 0 else None
         return rho * g / norm_g, norm_g / rho, np.zeros(0)
@@ -114,11 +121,11 @@ def polish_trust_region_lp(
     g_u, B_u, u_raw = w.functionals(g[None, :])[0], w.functionals(B), w.to_u(raw.y)
     rho = np.sqrt(2 * delta)
     scale = _scales(B_u, c, rho)
-    norm_g = max(np.linalg.norm(g_u), 1e-300)
+    norm_g = max(float(np.linalg.norm(g_u)), 1e-300)
     slack = -(B_u @ u_raw + c) / scale
     weight = raw.nu * np.linalg.norm(B_u, axis=1) / norm_g
-    by_slack = tuple(np.flatnonzero(slack < _ACTIVE_TOL))
-    by_nu = tuple(np.flatnonzero(weight > _ACTIVE_TOL))
+    by_slack = _indices(slack < _ACTIVE_TOL)
+    by_nu = _indices(weight > _ACTIVE_TOL)
     sets = _candidate_sets(c.size, [by_slack, by_nu, tuple(sorted(set(by_slack) | set(by_nu)))])
     trusts = _unique(
         [bool(np.linalg.norm(u_raw) >= rho * (1 - _ACTIVE_TOL)), bool(raw.lam * rho / norm_g > _ACTIVE_TOL)]
@@ -170,8 +177,8 @@ def polish_recovery(B: np.ndarray, c: np.ndarray, delta: float, metric: Metric, 
     scale = _scales(B_u, c, rho)
     relative = (B_u @ u_raw + c) / scale
     # Violations near zero are ambiguous at the solver's accuracy: try with and without them.
-    candidates = [tuple(np.flatnonzero(relative > t)) for t in (_ACTIVE_TOL, 1e-8, -_ACTIVE_TOL)]
-    candidates.append(tuple(np.flatnonzero(raw.nu / scale > _ACTIVE_TOL)))
+    candidates = [_indices(relative > t) for t in (_ACTIVE_TOL, 1e-8, -_ACTIVE_TOL)]
+    candidates.append(_indices(raw.nu / scale > _ACTIVE_TOL))
     for violated in _candidate_sets(c.size, candidates):
         idx = list(violated)
         if not idx:
@@ -195,12 +202,12 @@ def polish_projection(
     """
     w = metric.whitener()
     B_u, u_raw, u0 = w.functionals(B), w.to_u(raw.y), w.to_u(y0)
-    size = max(size, np.linalg.norm(u0), np.linalg.norm(u_raw), 1e-300)
+    size = max(size, float(np.linalg.norm(u0)), float(np.linalg.norm(u_raw)), 1e-300)
     scale = _scales(B_u, c, size)
     row_norms = np.linalg.norm(B_u, axis=1)
-    step = max(np.linalg.norm(u_raw - u0), 1e-300)
-    by_slack = tuple(np.flatnonzero(-(B_u @ u_raw + c) / scale < _ACTIVE_TOL))
-    by_nu = tuple(np.flatnonzero(np.nan_to_num(raw.nu) * row_norms / step > _ACTIVE_TOL))
+    step = max(float(np.linalg.norm(u_raw - u0)), 1e-300)
+    by_slack = _indices(-(B_u @ u_raw + c) / scale < _ACTIVE_TOL)
+    by_nu = _indices(np.nan_to_num(raw.nu) * row_norms / step > _ACTIVE_TOL)
     for active in _candidate_sets(c.size, [by_nu, by_slack, tuple(sorted(set(by_slack) & set(by_nu)))]):
         idx = list(active)
         nu = np.zeros(c.size)
@@ -215,7 +222,7 @@ def polish_projection(
             and np.all(values <= _KKT_TOL * scale)
             # complementarity: an inconsistent active set gives a least-squares compromise, not a point on it
             and np.all(np.abs(values[idx]) <= _KKT_TOL * scale[idx])
-            and np.linalg.norm(u - u0 + B_u.T @ nu) <= 1e-8 * max(np.linalg.norm(u - u0), _KKT_TOL * size)
+            and np.linalg.norm(u - u0 + B_u.T @ nu) <= 1e-8 * max(float(np.linalg.norm(u - u0)), _KKT_TOL * size)
         )  # no closeness guard: the projection's optimum is unique, so a KKT point is it
         if ok:
             return _polished(raw, w.from_u(u), nu)

@@ -76,11 +76,9 @@ def _check(g: Any, b: Any, c: Any, delta: Any, H: Any, Hinv_g: Any, Hinv_b: Any,
     _check_finite("b", B)
     m = B.shape[0]
     c_arr = np.array(c, dtype=np.float64)
-    if c_arr.ndim == 0:
-        c_arr = np.full(m, float(c_arr)) if m == 1 else None
+    if c_arr.ndim == 0 and m == 1:
+        c_arr = np.full(m, float(c_arr))
     elif c_arr.ndim != 1 or c_arr.size != m:
-        c_arr = None
-    if c_arr is None:
         raise ValueError(
             f"c must be a scalar (one constraint) or have shape ({m},) to match b with m = {m} rows, got {np.shape(c)}"
         )
@@ -288,6 +286,7 @@ class PCPOProblem(_ProblemMixin):
     def solve_H(self) -> tuple[np.ndarray, np.ndarray]:
         d = self._data
         if d.H_operator is not None and d.Hinv_B is None:  # metric l2 without Hinv_b
+            assert d.Hinv_g is not None, "_check requires Hinv_g with an operator H"
             return d.Hinv_g, np.full((self.n, self.m), np.nan)
         return super().solve_H()
 

@@ -61,7 +61,10 @@ class Metric:
 
     def root(self) -> np.ndarray:
         """R with R'R = M (the identity matrix for the identity)."""
-        return np.eye(self.dim) if self.matrix is None else self.factor
+        if self.matrix is None:
+            return np.eye(self.dim)
+        assert self.factor is not None, "__post_init__ factors every matrix"
+        return self.factor
 
     def whitener(self) -> Whitener:
         """Maps to coordinates u = R y in which the metric is the identity."""

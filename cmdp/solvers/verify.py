@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cmdp.solvers.problems import CPOProblem, PCPOProblem
+from cmdp.solvers.reduction import DEFAULT_RANK_TOL
 from cmdp.solvers.solution import Solution
 from cmdp.solvers.solve import available_backends, solve
 
@@ -20,7 +21,7 @@ def relative_difference(a: float | np.ndarray, b: float | np.ndarray) -> float:
     a_arr, b_arr = np.atleast_1d(np.asarray(a, float)), np.atleast_1d(np.asarray(b, float))
     if not (np.all(np.isfinite(a_arr)) and np.all(np.isfinite(b_arr))):
         return float("inf")
-    scale = max(np.linalg.norm(a_arr), np.linalg.norm(b_arr), _FLOOR)
+    scale = max(float(np.linalg.norm(a_arr)), float(np.linalg.norm(b_arr)), _FLOOR)
     return float(np.linalg.norm(a_arr - b_arr) / scale)
 
 
@@ -90,23 +91,26 @@ def verify(
     problem: CPOProblem | PCPOProblem,
     backends: Sequence[str] | None = None,
     reference: str = "cvxpy",
+    formulation: str = "auto",
+    rank_tol: float = DEFAULT_RANK_TOL,
+    polish: bool = True,
     **options: object,
 ) -> VerifyReport:
     """Solve ``problem`` with ``reference`` and each of ``backends`` (default: every other installed backend
     that takes the problem and its number of constraints) and report the disagreements.
 
-    ``options`` (e.g. ``formulation="reduced"``) go to every :func:`solve` call.
+    ``formulation``, ``rank_tol``, ``polish`` and the backend ``options`` go to every :func:`solve` call.
     """
     if backends is None:
         kind = "cpo" if isinstance(problem, CPOProblem) else "pcpo"
         names = [b for b in available_backends(kind) if b != reference and not (b == "analytic" and problem.m > 1)]
     else:
         names = [b for b in backends if b != reference]
-    ref = solve(problem, backend=reference, **options)
+    ref = solve(problem, backend=reference, formulation=formulation, rank_tol=rank_tol, polish=polish, **options)
     solutions = {reference: ref}
     per_backend = {}
     for name in names:
-        sol = solve(problem, backend=name, **options)
+        sol = solve(problem, backend=name, formulation=formulation, rank_tol=rank_tol, polish=polish, **options)
         solutions[name] = sol
         per_backend[name] = BackendDisagreement(
             x=relative_difference(sol.x, ref.x),
