@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from dataclasses import dataclass, field
 
 import gymnasium as gym
 import numpy as np
@@ -27,7 +28,7 @@ from cmdp.batch import Batch, EpisodeStats
 from cmdp.envs import final_observations, step_cost_matrix
 from cmdp.policies import ActorCritic, IdentityNormalizer, RunningNormalizer
 from cmdp.policies.numpy_policy import NumpyPolicy
-from cmdp.policies.stacked import StackedMLP
+from cmdp.policies.stacked import StackedMLP, actor_distribution, critic_values
 
 # return, cost, length, discounted cost; with m > 1 cost keys the two costs are sums over the keys and the m
 # per-key costs and then the m per-key discounted costs follow (4 + 2m entries)
@@ -38,8 +39,76 @@ Episode = tuple[float, ...]
 EXCHANGE_EVERY = 16
 
 
+@dataclass
+class EpochBuffers:
+    """One epoch's per-step records, allocated once per epoch: ``T`` steps of ``E`` envs and ``m`` costs."""
+
+    obs: np.ndarray  # [T, E, *obs_shape] float32, normalised
+    act: np.ndarray  # [T, E, A] float32 (Box) or [T, E] int64 (Discrete)
+    logp: np.ndarray  # [T, E] float32, log pi(a|s) of the collecting policy
+    rew: np.ndarray  # [T, E]
+    cost: np.ndarray  # [T, E, m]
+    val: np.ndarray  # [T, E]
+    val_c: np.ndarray  # [T, E, m]
+    terminated: np.ndarray  # [T, E] bool
+    done: np.ndarray  # [T, E] bool: terminated or truncated
+    final_val: np.ndarray  # [T, E]: V of the final observation where an episode ended at step t
+    final_val_c: np.ndarray  # [T, E, m]
+    finished: list[Episode] = field(default_factory=list)  # the episodes finished this epoch, in order
+
+    @classmethod
+    def allocate(cls, T: int, E: int, m: int, obs_shape: tuple[int, ...], act_shape: tuple[int, ...],
+                 act_dtype: type) -> EpochBuffers:
+        return cls(obs=np.zeros((T, E, *obs_shape), dtype=np.float32), act=np.zeros((T, E, *act_shape), act_dtype),
+                   logp=np.zeros((T, E), dtype=np.float32), rew=np.zeros((T, E)), cost=np.zeros((T, E, m)),
+                   val=np.zeros((T, E)), val_c=np.zeros((T, E, m)), terminated=np.zeros((T, E), dtype=bool),
+                   done=np.zeros((T, E), dtype=bool), final_val=np.zeros((T, E)), final_val_c=np.zeros((T, E, m)))
+
+
+class RunningEpisodes:
+    """The sums of each env's episode in progress: return, cost and discounted cost per cost key, length."""
+
+    def __init__(self, num_envs: int, m: int, gamma: float) -> None:
+        self.m, self.gamma = m, gamma
+        self.ret = np.zeros(num_envs)
+        self.cost = np.zeros((num_envs, m))
+        self.disc_cost = np.zeros((num_envs, m))
+        self.length = np.zeros(num_envs, dtype=np.int64)
+
+    def add(self, r: np.ndarray, c: np.ndarray) -> None:
+        """Add one step's rewards ``[E]`` and costs ``[E, m]``."""
+        self.disc_cost += c * (self.gamma ** self.length)[:, None]
+        self.ret += r
+        self.cost += c
+        self.length += 1
+
+    def close(self, ended: np.ndarray) -> list[Episode]:
+        """The episodes of the envs where ``ended [E]`` (in env order), whose sums restart at zero."""
+        episodes = []
+        for i in np.flatnonzero(ended):
+            episode = (self.ret[i], self.cost[i].sum(), float(self.length[i]), self.disc_cost[i].sum())
+            if self.m > 1:
+                episode += (*self.cost[i], *self.disc_cost[i])
+            episodes.append(episode)
+            self.ret[i] = 0.0
+            self.cost[i] = self.disc_cost[i] = 0.0
+            self.length[i] = 0
+        return episodes
+
+    def in_progress(self) -> np.ndarray:
+        """The episodes in progress as rows ``[E, width]`` of the ``Episode`` layout."""
+        cost, disc_cost = self.cost, self.disc_cost
+        return np.column_stack([self.ret, cost.sum(1), self.length.astype(np.float64), disc_cost.sum(1),
+                                *([cost, disc_cost] * (self.m > 1))])
+
+
 class Collector:
-    """Owns the vector env's current observation and the per-env running episode sums between epochs."""
+    """Owns the vector env's current observation and the per-env running episode sums between epochs.
+
+    ``collect`` reads top to bottom: allocate the epoch's buffers, ``_step`` T times (normalise, act, step the
+    envs, record; ``_end_episodes`` where episodes end), ``_next_values`` (the bootstrap values), ``_assemble``
+    (GAE, standardisation, the ``Batch``).
+    """
 
     def __init__(self, envs: gym.vector.VectorEnv, agent: ActorCritic, normalizer: RunningNormalizer,
                  gamma: float, lam: float, lam_c: float, seed: int, window: int = 100,
@@ -51,8 +120,12 @@ class Collector:
         self.num_envs = envs.num_envs
         space = envs.single_action_space
         self.discrete = isinstance(space, gym.spaces.Discrete)
-        if not self.discrete:
+        if self.discrete:
+            self.act_shape: tuple[int, ...] = ()
+            self.act_dtype: type = np.int64
+        else:
             self.act_low, self.act_high = space.low, space.high
+            self.act_shape, self.act_dtype = (int(np.prod(space.shape)),), np.float32
         # One batched forward of the actor and both critics per step (see StackedMLP), refreshed each epoch.
         self.stack = StackedMLP([agent.actor.net, agent.reward_critic.net, agent.cost_critic.net])
         # Gaussian actors: the per-step forward in numpy with the epoch's noise drawn up front (docs/speed.md)
@@ -60,87 +133,82 @@ class Collector:
         self._noise: np.ndarray | None = None
         envs.action_space.seed(seed)
         self.obs, _ = envs.reset(seed=seed)
-        self._ep_ret = np.zeros(self.num_envs)
-        self._ep_cost = np.zeros((self.num_envs, m))
-        self._ep_disc_cost = np.zeros((self.num_envs, m))
-        self._ep_len = np.zeros(self.num_envs, dtype=np.int64)
+        self.episodes = RunningEpisodes(self.num_envs, m, gamma)
         self.recent: deque[Episode] = deque(maxlen=window)
         self.last_cost_sum = 0.0  # sum of the step costs of the last collected epoch (this rank's envs)
 
     def collect(self, steps_per_env: int) -> Batch:
         """Run ``steps_per_env`` steps in every env (``steps_per_env * num_envs`` samples)."""
+        T = steps_per_env
         self.stack.pack()
-        T, E = steps_per_env, self.num_envs
         if self.fast is not None:
             self.fast.refresh()
-            self._noise = torch.randn(T, E, self.fast.act_dim).numpy()
-        obs_buf = np.zeros((T, E, *self.obs.shape[1:]), dtype=np.float32)
-        act_buf: list[torch.Tensor] = []
-        logp_buf = torch.zeros(T, E)
-        m = self.m
-        rew, cost = np.zeros((T, E)), np.zeros((T, E, m))
-        val, val_c = np.zeros((T, E)), np.zeros((T, E, m))
-        terminated, done = np.zeros((T, E), dtype=bool), np.zeros((T, E), dtype=bool)
-        final_val, final_val_c = np.zeros((T, E)), np.zeros((T, E, m))
-        finished: list[Episode] = []
+            self._noise = torch.randn(T, self.num_envs, self.fast.act_dim).numpy()
+        buf = EpochBuffers.allocate(T, self.num_envs, self.m, self.obs.shape[1:], self.act_shape, self.act_dtype)
         exchange = StatisticsExchange(self.normalizer, every=EXCHANGE_EVERY)
         rounds = exchange.rounds(T)
-
         for t in range(T):
             exchange.step(self.obs)
-            obs_n = self.normalizer.normalize(self.obs)
-            obs_buf[t] = obs_n
-            if self.fast is not None:
-                act, logp, v, vc = (torch.from_numpy(x) for x in self.fast.step(obs_n, self._noise[t]))
-            else:
-                act, logp, v, vc = self._policy_step(torch.from_numpy(obs_n))
-            act_buf.append(act)
-            logp_buf[t] = logp
-            val[t], val_c[t] = v.numpy(), vc.numpy().reshape(E, m)
-            env_act = act.numpy() if self.discrete else np.clip(act.numpy(), self.act_low, self.act_high)
-            self.obs, r, term, trunc, infos = self.envs.step(env_act)
-            ended = term | trunc
-            c = step_cost_matrix(infos, ended, self.cost_keys)
-            if not np.all(np.isfinite(r)):
-                raise FloatingPointError(f"non-finite reward from the environment at step {t}: {r}")
-            rew[t], cost[t], terminated[t], done[t] = r, c, term, ended
-
-            self._ep_disc_cost += c * (self.gamma ** self._ep_len)[:, None]
-            self._ep_ret += r
-            self._ep_cost += c
-            self._ep_len += 1
-            if ended.any():
-                last_obs = self.normalizer.normalize(final_observations(infos, ended))
-                fv, fvc = self.agent.values(torch.from_numpy(last_obs))
-                final_val[t, ended], final_val_c[t, ended] = fv.numpy(), fvc.numpy().reshape(-1, m)
-                for i in np.flatnonzero(ended):
-                    episode = (self._ep_ret[i], self._ep_cost[i].sum(), float(self._ep_len[i]),
-                               self._ep_disc_cost[i].sum())
-                    if m > 1:
-                        episode += (*self._ep_cost[i], *self._ep_disc_cost[i])
-                    finished.append(episode)
-                    self.recent.append(episode)
-                    self._ep_ret[i] = 0.0
-                    self._ep_cost[i] = self._ep_disc_cost[i] = 0.0
-                    self._ep_len[i] = 0
-
-        self.last_cost_sum = float(cost.sum())
+            self._step(t, buf)
+        self.last_cost_sum = float(buf.cost.sum())
         for _ in range(T, rounds):
             exchange.step(None)  # a rank with fewer steps this epoch joins the others' exchanges
         exchange.finish()
+        next_val, next_val_c = self._next_values(buf)
+        return self._assemble(buf, next_val, next_val_c)
+
+    def _step(self, t: int, buf: EpochBuffers) -> None:
+        """Step ``t``: normalise the observation, act, step the envs, record into ``buf``."""
+        obs_n = self.normalizer.normalize(self.obs)
+        buf.obs[t] = obs_n
+        act, logp, v, vc = self._act(obs_n, t)
+        buf.act[t], buf.logp[t], buf.val[t], buf.val_c[t] = act, logp, v, vc.reshape(self.num_envs, self.m)
+        env_act = act if self.discrete else np.clip(act, self.act_low, self.act_high)
+        self.obs, r, term, trunc, infos = self.envs.step(env_act)
+        ended = term | trunc
+        c = step_cost_matrix(infos, ended, self.cost_keys)
+        if not np.all(np.isfinite(r)):
+            raise FloatingPointError(f"non-finite reward from the environment at step {t}: {r}")
+        buf.rew[t], buf.cost[t], buf.terminated[t], buf.done[t] = r, c, term, ended
+        self.episodes.add(r, c)
+        if ended.any():
+            self._end_episodes(t, buf, infos, ended)
+
+    def _act(self, obs_n: np.ndarray, t: int) -> tuple[np.ndarray, ...]:
+        """(action, log_prob [E], value [E], cost value [E] or [E, m]) for step ``t``'s normalised obs."""
+        if self.fast is not None:
+            return self.fast.step(obs_n, self._noise[t])
+        return tuple(x.numpy() for x in self._policy_step(torch.from_numpy(obs_n)))
+
+    def _end_episodes(self, t: int, buf: EpochBuffers, infos: dict, ended: np.ndarray) -> None:
+        """The envs where ``ended`` finished an episode at step ``t``: the values of their *normalised* final
+        observations (the bootstrap of a truncation; a termination ignores them) and the episode records."""
+        last_obs = self.normalizer.normalize(final_observations(infos, ended))
+        fv, fvc = self.agent.values(torch.from_numpy(last_obs))
+        buf.final_val[t, ended], buf.final_val_c[t, ended] = fv.numpy(), fvc.numpy().reshape(-1, self.m)
+        episodes = self.episodes.close(ended)
+        buf.finished.extend(episodes)
+        self.recent.extend(episodes)
+
+    def _next_values(self, buf: EpochBuffers) -> tuple[np.ndarray, np.ndarray]:
+        """V(s_{t+1}) ``[T, E]`` and V_c(s_{t+1}) ``[T, E, m]`` of every step: the next step's value, the final
+        observation's where an episode ended, the current observation's after the last step."""
+        E, m = self.num_envs, self.m
         last_v, last_vc = self.agent.values(torch.from_numpy(self.normalizer.normalize(self.obs)))
-        next_val = np.concatenate([val[1:], last_v.numpy()[None]], axis=0)
-        next_val_c = np.concatenate([val_c[1:], last_vc.numpy().reshape(1, E, m)], axis=0)
-        next_val = np.where(done, final_val, next_val)
-        next_val_c = np.where(done[..., None], final_val_c, next_val_c)
-        adv, ret = gae(rew, val, next_val, terminated, done, self.gamma, self.lam)
+        next_val = np.concatenate([buf.val[1:], last_v.numpy()[None]], axis=0)
+        next_val_c = np.concatenate([buf.val_c[1:], last_vc.numpy().reshape(1, E, m)], axis=0)
+        return np.where(buf.done, buf.final_val, next_val), np.where(buf.done[..., None], buf.final_val_c, next_val_c)
+
+    def _assemble(self, buf: EpochBuffers, next_val: np.ndarray, next_val_c: np.ndarray) -> Batch:
+        """GAE per stream, the advantages' standardisation (pooled over ranks), the flattened ``Batch``."""
+        T, E, m = buf.rew.shape[0], self.num_envs, self.m
+        adv, ret = gae(buf.rew, buf.val, next_val, buf.terminated, buf.done, self.gamma, self.lam)
         # GAE per cost key: the [T, E] masks broadcast over the m columns
-        adv_c, ret_c = gae(cost, val_c, next_val_c, terminated[..., None], done[..., None], self.gamma, self.lam_c)
+        adv_c, ret_c = gae(buf.cost, buf.val_c, next_val_c, buf.terminated[..., None], buf.done[..., None],
+                           self.gamma, self.lam_c)
         # one constraint keeps the shapes it always had ([N]); m > 1 gives [N, m]
         cost_shape = (-1,) if m == 1 else (-1, m)
-
-        obs_t = torch.from_numpy(obs_buf.reshape(T * E, *obs_buf.shape[2:]))
-        act_t = torch.stack(act_buf).reshape(T * E, *act_buf[0].shape[1:])
+        obs_t = torch.from_numpy(buf.obs.reshape(T * E, *buf.obs.shape[2:]))
         with torch.no_grad():
             old_params = self.agent.actor.dist_params(obs_t)
         adv_flat = adv.reshape(-1)
@@ -148,14 +216,14 @@ class Collector:
         adv_mean, adv_std, adv_c_mean = advantage_moments(adv_flat, adv_c_flat)
         return Batch(
             obs=obs_t,
-            act=act_t,
-            logp=logp_buf.reshape(-1),
+            act=torch.from_numpy(buf.act.reshape(T * E, *buf.act.shape[2:])),
+            logp=torch.from_numpy(buf.logp.reshape(-1)),
             old_params=old_params,
             adv=torch.as_tensor((adv_flat - adv_mean) / (adv_std + 1e-8), dtype=torch.float32),
             adv_c=torch.as_tensor(adv_c_flat - adv_c_mean, dtype=torch.float32),
             ret=torch.as_tensor(ret.reshape(-1), dtype=torch.float32),
             ret_c=torch.as_tensor(ret_c.reshape(cost_shape), dtype=torch.float32),
-            episodes=self._episode_stats(finished),
+            episodes=self._episode_stats(buf.finished),
         )
 
     @torch.inference_mode()
@@ -163,21 +231,16 @@ class Collector:
         """Sample actions: (action, log_prob [E], value [E], cost value [E] or, m > 1, [E, m]); as
         ``ActorCritic.step``."""
         out = self.stack.forward(obs)
-        actor = self.agent.actor
-        dist = actor.distribution_from_params(actor.params_from_output(out[0, :, : self.stack.out_dims[0]]))
+        dist = actor_distribution(self.agent.actor, out, self.stack.out_dims[0])
         act = dist.sample()
-        return act, dist.log_prob(act), out[1, :, 0], out[2, :, 0] if self.m == 1 else out[2, :, : self.m]
+        return act, dist.log_prob(act), *critic_values(out, self.m)
 
     def _episode_stats(self, finished: list[Episode]) -> EpisodeStats:
         """Means over the episodes finished this epoch (on all ranks); when none finished, over the last
         ``window`` finished ones (of each rank); when none has ever finished, the running sums of the episodes
         in progress (a lower bound). ``count`` is the number finished this epoch over all ranks."""
-        E = len(self._ep_ret)
-        ep_cost, ep_disc_cost = self._ep_cost.reshape(E, -1), self._ep_disc_cost.reshape(E, -1)  # [E, m]
-        m = ep_cost.shape[1]
-        width = 4 if m == 1 else 4 + 2 * m
-        in_progress = np.column_stack([self._ep_ret, ep_cost.sum(1), self._ep_len.astype(np.float64),
-                                       ep_disc_cost.sum(1), *([ep_cost, ep_disc_cost] * (m > 1))])
+        in_progress = self.episodes.in_progress()
+        width, m = in_progress.shape[1], self.m
         # One all-reduce of (sums, count) of the three candidate sets; every rank then makes the same choice.
         totals = distributed.all_reduce_sum(torch.from_numpy(np.stack([
             _sums_and_count(np.asarray(finished, dtype=np.float64).reshape(-1, width)),

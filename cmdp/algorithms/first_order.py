@@ -20,7 +20,7 @@ from cmdp.batch import Batch
 from cmdp.config import TrainConfig, check_positive, setting
 from cmdp.errors import BadInputError, choice_error
 from cmdp.policies import ActorCritic, mean_kl
-from cmdp.policies.stacked import StackedMLP
+from cmdp.policies.stacked import StackedMLP, actor_distribution, critic_values
 
 ActorLoss = Callable[[Distribution, Batch], torch.Tensor]
 ENGINES = ("flat", "autograd")
@@ -91,8 +91,7 @@ class MinibatchOptimizer:
     def _distribution(self, obs: torch.Tensor) -> tuple[Distribution, torch.Tensor]:
         """The actor's distribution and the stacked output ``[3, B, width]`` (critic values in rows 1, 2)."""
         out = self.stack.forward(obs)
-        actor = self.agent.actor
-        return actor.distribution_from_params(actor.params_from_output(out[0, :, : self.stack.out_dims[0]])), out
+        return actor_distribution(self.agent.actor, out, self.stack.out_dims[0]), out
 
     def _minibatch_losses(self, mb: Batch, actor_loss: ActorLoss) -> tuple[torch.Tensor, ...]:
         """(actor loss, reward-critic loss, cost-critic loss) of one minibatch."""
@@ -100,8 +99,8 @@ class MinibatchOptimizer:
         loss_pi = actor_loss(dist, mb)
         if self.config.entropy_coef:
             loss_pi = loss_pi - self.config.entropy_coef * dist.entropy().mean()
-        value_c = out[2, :, 0] if mb.ret_c.ndim == 1 else out[2, :, : mb.ret_c.shape[1]]  # [B] or m heads [B, m]
-        return loss_pi, (out[1, :, 0] - mb.ret).pow(2).mean(), (value_c - mb.ret_c).pow(2).mean()
+        value, value_c = critic_values(out, mb.n_costs)  # value_c [B] or, m heads, [B, m]
+        return loss_pi, (value - mb.ret).pow(2).mean(), (value_c - mb.ret_c).pow(2).mean()
 
     def actor_lr(self) -> float:
         decay = max(0.0, 1.0 - self.updates_done / self.epochs) if self.config.lr_decay else 1.0

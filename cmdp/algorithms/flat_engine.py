@@ -31,6 +31,7 @@ from cmdp import distributed
 from cmdp.batch import Batch
 from cmdp.policies import Actor
 from cmdp.policies.flatstack import FlatStack
+from cmdp.policies.stacked import actor_distribution
 
 ActorLoss = Callable[[Distribution, Batch], torch.Tensor]
 # torch's fused Adam kernel (what torch.optim.Adam(fused=True) calls); the plain formula where it is missing
@@ -141,9 +142,9 @@ class FlatEngine:
 
     def distribution(self, obs: torch.Tensor) -> Distribution:
         """The actor's current distribution on ``obs`` (no graph: for KL checks)."""
-        out = self.stack.forward(obs)[0, :, : self.actor_width]
+        out = self.stack.forward(obs)
         with torch.no_grad():
-            return self.actor.distribution_from_params(self.actor.params_from_output(out))
+            return actor_distribution(self.actor, out, self.actor_width)
 
     def step(self, mb: Batch, actor_loss: ActorLoss, weight: float) -> torch.Tensor:
         """One Adam step on ``mb``; returns the (actor, critic...) losses ``[K]`` (detached)."""

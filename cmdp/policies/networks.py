@@ -49,12 +49,17 @@ class Actor(nn.Module):
         raise NotImplementedError
 
     def distribution(self, obs: torch.Tensor) -> Distribution:
-        return self.distribution_from_params(self.dist_params(obs))
+        return self.distribution_from_output(self.net(obs))
+
+    def distribution_from_output(self, out: torch.Tensor) -> Distribution:
+        """The distribution for the MLP's output ``out [N, out]`` (``distribution_from_params`` of
+        ``params_from_output``: the form the stored old policies take)."""
+        return self.distribution_from_params(self.params_from_output(out))
 
     def head_distribution(self, out: torch.Tensor) -> Distribution:
         """The distribution for the MLP's output ``out`` in the fewest operations (the fast update engine's
-        loss head); the same distribution as ``distribution_from_params(params_from_output(out))``."""
-        return self.distribution_from_params(self.params_from_output(out))
+        loss head); the same distribution as ``distribution_from_output(out)``, not bit for bit."""
+        return self.distribution_from_output(out)
 
     def deterministic_action(self, obs: torch.Tensor) -> torch.Tensor:
         raise NotImplementedError

@@ -17,6 +17,7 @@ import numpy as np
 
 from cmdp.policies.flatstack import FlatStack
 from cmdp.policies.networks import ActorCritic, GaussianActor
+from cmdp.policies.stacked import critic_values
 
 _HALF_LOG_2PI = 0.5 * math.log(2.0 * math.pi)
 
@@ -75,4 +76,4 @@ class NumpyPolicy:
         act = (mean + self.std * noise).astype(np.float32)
         z = (act - mean) / self.std
         logp = (-0.5 * np.einsum("ij,ij->i", z, z) - self.logp_const).astype(np.float32)
-        return act, logp, out[1, :, 0], out[2, :, 0] if self.m == 1 else out[2, :, : self.m]
+        return act, logp, *critic_values(out, self.m)

@@ -7,12 +7,37 @@ minibatch step by about a sixth (1.42 -> 1.20 ms in a one-off profile on this ma
 benchmark isolates it). The stacked tensors are the optimiser's
 parameters during an update; ``pack`` copies the modules in and ``unpack`` copies the result back, so every
 other part of the library sees ordinary modules.
+
+A stacked forward's output ``out [K, B, max_out]`` (of ``StackedMLP``, ``FlatStack`` or ``NumpyPolicy``) holds the
+actor in row 0, the reward critic in row 1 and the cost critic in row 2 (or, in the flat engine, one row per
+cost critic); :func:`actor_distribution` and :func:`critic_values` read it, the one place that does.
 """
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, TypeVar
+
+import numpy as np
 import torch
 from torch import nn
+from torch.distributions import Distribution
+
+if TYPE_CHECKING:
+    from cmdp.policies.networks import Actor
+
+Array = TypeVar("Array", torch.Tensor, np.ndarray)
+
+
+def actor_distribution(actor: Actor, out: torch.Tensor, width: int) -> Distribution:
+    """The actor's distribution for a stacked output ``out [K, B, max_out]``: row 0's first ``width`` columns
+    (the actor MLP's own output) through ``actor.distribution_from_output``."""
+    return actor.distribution_from_output(out[0, :, :width])
+
+
+def critic_values(out: Array, m: int) -> tuple[Array, Array]:
+    """(value ``[B]``, cost value ``[B]`` (``m == 1``) or ``[B, m]``) of a stacked output ``out [3, B, max_out]``
+    (torch or numpy): rows 1 and 2, the reward critic and the cost critic with ``m`` value heads."""
+    return out[1, :, 0], out[2, :, 0] if m == 1 else out[2, :, :m]
 
 
 class StackedMLP:

@@ -21,7 +21,7 @@ from cmdp.algorithms import algorithm_class
 from cmdp.algorithms.base import clipped_surrogate_loss
 from cmdp.config import TrainConfig
 from cmdp.policies import RunningNormalizer, make_actor_critic
-from cmdp.rollout import Collector, StatisticsExchange, advantage_moments
+from cmdp.rollout import Collector, RunningEpisodes, StatisticsExchange, advantage_moments
 
 TIMEOUT_S = float(os.environ.get("CMDP_TEST_TIMEOUT_S", "60"))
 
@@ -68,9 +68,10 @@ def pooled_statistics() -> dict[str, object]:
 
     # Episode statistics: the Collector's own method on stand-ins for its episode sums.
     def episode_stats(finished: list, recent: list) -> tuple:
-        fake = types.SimpleNamespace(_ep_ret=np.array([1.0 + r, 2.0]), _ep_cost=np.array([0.5, 0.25 * r]),
-                                     _ep_len=np.array([3, 4 + r]), _ep_disc_cost=np.array([0.4, 0.2]),
-                                     recent=deque(recent))
+        running = RunningEpisodes(2, 1, gamma=0.99)
+        running.ret[:], running.cost[:, 0], running.length[:] = [1.0 + r, 2.0], [0.5, 0.25 * r], [3, 4 + r]
+        running.disc_cost[:, 0] = [0.4, 0.2]
+        fake = types.SimpleNamespace(episodes=running, m=1, recent=deque(recent))
         s = Collector._episode_stats(fake, finished)
         return (s.ret, s.cost, s.length, s.discounted_cost, s.count)
 
