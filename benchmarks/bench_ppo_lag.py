@@ -4,7 +4,8 @@
 
 Settings (both libraries): 20000 steps per epoch, 40 update passes with KL early stop, minibatch 64, 2 envs,
 one torch thread. Prints env-alone steps/s (our vector env, random actions), our whole-loop steps/s and
-OmniSafe's, and the ratio. OmniSafe only imports on Python 3.10: it runs as a separate process from the venv
+OmniSafe's, the ratio, and our sampling rate inside training (an epoch's steps over its rollout time) as a
+share of the env-alone rate. OmniSafe only imports on Python 3.10: it runs as a separate process from the venv
 named by CMDP_BASELINE_PYTHON (default .baseline310/bin/python, built by
 benchmarks/make_baseline_venv.sh); without it the baseline is skipped.
 """
@@ -136,6 +137,8 @@ def main() -> None:
         print(f"| cmdp PPO-L, engine {engine} (mean {passes:.0f} passes) | {r:.1f} | {u:.1f} | {s_:,.0f} | "
               f"{result['wall_s']:.0f} |")
     r, u, sps = summary(mine)
+    print(f"\nsampling inside training: {args.steps_per_epoch / r:,.0f} steps/s, "
+          f"{args.steps_per_epoch / r / alone:.0%} of the env-alone rate (benchmarks/bench_sampling.py times it apart)")
     if theirs:
         r2, u2, sps2 = summary(theirs)
         print(f"| OmniSafe 0.5.0 PPOLag | {r2:.1f} | {u2:.1f} | {sps2:,.0f} | {theirs['wall_s']:.0f} |")

@@ -113,8 +113,20 @@ def step_costs(infos: dict, done: np.ndarray, key: str = "cost") -> np.ndarray:
 
 
 def step_cost_matrix(infos: dict, done: np.ndarray, keys: tuple[str, ...] = ("cost",)) -> np.ndarray:
-    """The costs of the step just taken, one column per key: ``[E, m]`` (:func:`step_costs` per key)."""
-    return np.stack([step_costs(infos, done, key) for key in keys], axis=1)
+    """The costs of the step just taken, one column per key: ``[E, m]`` float64, column j equal to
+    :func:`step_costs` of key j (written once per step for all keys: the rollout calls it every step)."""
+    out = np.zeros((done.shape[0], len(keys)))
+    final = infos.get("final_info", {}) if done.any() else None
+    for j, key in enumerate(keys):
+        if key in infos:
+            mask = infos.get("_" + key)
+            out[:, j] = infos[key] if mask is None else np.where(mask, infos[key], 0.0)
+        if final is not None and key in final:
+            out[done, j] = np.asarray(final[key], dtype=np.float64)[done]
+    if not np.isfinite(out).all():
+        bad = next(j for j in range(len(keys)) if not np.isfinite(out[:, j]).all())
+        raise FloatingPointError(f"non-finite cost {keys[bad]!r} from the environment: {out[:, bad]}")
+    return out
 
 
 def final_observations(infos: dict, done: np.ndarray) -> np.ndarray:

@@ -54,15 +54,17 @@ class EpochBuffers:
     done: np.ndarray  # [T, E] bool: terminated or truncated
     final_val: np.ndarray  # [T, E]: V of the final observation where an episode ended at step t
     final_val_c: np.ndarray  # [T, E, m]
+    mean: np.ndarray | None = None  # [T, E, A] the actor's means (the numpy policy; log-probs after the epoch)
     finished: list[Episode] = field(default_factory=list)  # the episodes finished this epoch, in order
 
     @classmethod
     def allocate(cls, T: int, E: int, m: int, obs_shape: tuple[int, ...], act_shape: tuple[int, ...],
-                 act_dtype: type) -> EpochBuffers:
+                 act_dtype: type, means: bool = False) -> EpochBuffers:
         return cls(obs=np.zeros((T, E, *obs_shape), dtype=np.float32), act=np.zeros((T, E, *act_shape), act_dtype),
                    logp=np.zeros((T, E), dtype=np.float32), rew=np.zeros((T, E)), cost=np.zeros((T, E, m)),
                    val=np.zeros((T, E)), val_c=np.zeros((T, E, m)), terminated=np.zeros((T, E), dtype=bool),
-                   done=np.zeros((T, E), dtype=bool), final_val=np.zeros((T, E)), final_val_c=np.zeros((T, E, m)))
+                   done=np.zeros((T, E), dtype=bool), final_val=np.zeros((T, E)), final_val_c=np.zeros((T, E, m)),
+                   mean=np.zeros((T, E, *act_shape), dtype=np.float32) if means else None)
 
 
 class RunningEpisodes:
@@ -130,7 +132,6 @@ class Collector:
         self.stack = StackedMLP([agent.actor.net, agent.reward_critic.net, agent.cost_critic.net])
         # Gaussian actors: the per-step forward in numpy with the epoch's noise drawn up front (docs/speed.md)
         self.fast = NumpyPolicy(agent) if fast and NumpyPolicy.supports(agent) else None
-        self._noise: np.ndarray | None = None
         envs.action_space.seed(seed)
         self.obs, _ = envs.reset(seed=seed)
         self.episodes = RunningEpisodes(self.num_envs, m, gamma)
@@ -139,17 +140,20 @@ class Collector:
 
     def collect(self, steps_per_env: int) -> Batch:
         """Run ``steps_per_env`` steps in every env (``steps_per_env * num_envs`` samples)."""
-        T = steps_per_env
+        T, fast = steps_per_env, self.fast
         self.stack.pack()
-        if self.fast is not None:
-            self.fast.refresh()
-            self._noise = torch.randn(T, self.num_envs, self.fast.act_dim).numpy()
-        buf = EpochBuffers.allocate(T, self.num_envs, self.m, self.obs.shape[1:], self.act_shape, self.act_dtype)
+        if fast is not None:
+            fast.refresh()
+            fast.begin_epoch(torch.randn(T, self.num_envs, fast.act_dim).numpy())
+        buf = EpochBuffers.allocate(T, self.num_envs, self.m, self.obs.shape[1:], self.act_shape, self.act_dtype,
+                                    means=fast is not None)
         exchange = StatisticsExchange(self.normalizer, every=EXCHANGE_EVERY)
         rounds = exchange.rounds(T)
         for t in range(T):
             exchange.step(self.obs)
             self._step(t, buf)
+        if fast is not None:
+            buf.logp[:] = fast.log_prob(buf.act, buf.mean)
         self.last_cost_sum = float(buf.cost.sum())
         for _ in range(T, rounds):
             exchange.step(None)  # a rank with fewer steps this epoch joins the others' exchanges
@@ -161,24 +165,22 @@ class Collector:
         """Step ``t``: normalise the observation, act, step the envs, record into ``buf``."""
         obs_n = self.normalizer.normalize(self.obs)
         buf.obs[t] = obs_n
-        act, logp, v, vc = self._act(obs_n, t)
-        buf.act[t], buf.logp[t], buf.val[t], buf.val_c[t] = act, logp, v, vc.reshape(self.num_envs, self.m)
-        env_act = act if self.discrete else np.clip(act, self.act_low, self.act_high)
+        if self.fast is not None:  # the log-probs follow after the epoch, from the stored means
+            act, buf.mean[t], v, vc = self.fast.step(obs_n, t)
+            env_act = np.minimum(np.maximum(act, self.act_low), self.act_high)  # np.clip, without its wrapper
+        else:
+            act, buf.logp[t], v, vc = (x.numpy() for x in self._policy_step(torch.from_numpy(obs_n)))
+            env_act = act if self.discrete else np.clip(act, self.act_low, self.act_high)
+        buf.act[t], buf.val[t], buf.val_c[t] = act, v, vc.reshape(self.num_envs, self.m)
         self.obs, r, term, trunc, infos = self.envs.step(env_act)
         ended = term | trunc
         c = step_cost_matrix(infos, ended, self.cost_keys)
-        if not np.all(np.isfinite(r)):
+        if not np.isfinite(r).all():
             raise FloatingPointError(f"non-finite reward from the environment at step {t}: {r}")
         buf.rew[t], buf.cost[t], buf.terminated[t], buf.done[t] = r, c, term, ended
         self.episodes.add(r, c)
         if ended.any():
             self._end_episodes(t, buf, infos, ended)
-
-    def _act(self, obs_n: np.ndarray, t: int) -> tuple[np.ndarray, ...]:
-        """(action, log_prob [E], value [E], cost value [E] or [E, m]) for step ``t``'s normalised obs."""
-        if self.fast is not None:
-            return self.fast.step(obs_n, self._noise[t])
-        return tuple(x.numpy() for x in self._policy_step(torch.from_numpy(obs_n)))
 
     def _end_episodes(self, t: int, buf: EpochBuffers, infos: dict, ended: np.ndarray) -> None:
         """The envs where ``ended`` finished an episode at step ``t``: the values of their *normalised* final

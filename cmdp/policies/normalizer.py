@@ -20,9 +20,17 @@ class RunningNormalizer:
         self.eps = eps
 
     def update(self, batch: np.ndarray) -> None:
-        """Merge a batch ``[B, *shape]`` into the running statistics."""
+        """Merge a batch ``[B, *shape]`` into the running statistics.
+
+        The batch's mean and population variance are numpy's ``mean(axis=0)`` / ``var(axis=0)`` to the last
+        bit, written as the same ufunc calls without their Python wrappers (the rollout calls this every step
+        on 2 rows, where the wrappers cost more than the arithmetic).
+        """
         batch = np.asarray(batch, dtype=np.float64).reshape(-1, *self.mean.shape)
-        self.merge(batch.mean(axis=0), batch.var(axis=0), float(batch.shape[0]))
+        n = batch.shape[0]
+        mean = np.add.reduce(batch, axis=0) / n
+        dev = batch - mean
+        self.merge(mean, np.add.reduce(np.multiply(dev, dev, out=dev), axis=0) / n, float(n))
 
     def merge(self, mean: np.ndarray, var: np.ndarray, count: float) -> None:
         """Merge statistics (mean, population variance, count) of another set of observations."""
@@ -37,8 +45,11 @@ class RunningNormalizer:
 
     def normalize(self, obs: np.ndarray) -> np.ndarray:
         """Normalise ``obs`` ``[..., *shape]`` with the current statistics; returns float32."""
-        out = (np.asarray(obs, dtype=np.float64) - self.mean) / np.sqrt(self.var + self.eps)
-        return np.clip(out, -self.clip, self.clip).astype(np.float32)
+        out = np.asarray(obs, dtype=np.float64) - self.mean
+        np.divide(out, np.sqrt(self.var + self.eps), out=out)
+        # np.clip's value, without its wrapper (maximum/minimum propagate NaN as clip does)
+        np.minimum(np.maximum(out, -self.clip, out=out), self.clip, out=out)
+        return out.astype(np.float32)
 
     def state_dict(self) -> dict:
         return {"mean": self.mean.copy(), "var": self.var.copy(), "count": self.count}

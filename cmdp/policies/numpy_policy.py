@@ -4,9 +4,10 @@ Sampling calls the policy once per vector-env step on ``E`` (often 2) rows, wher
 overhead and the ``Distribution`` objects cost more than the arithmetic. ``NumpyPolicy`` copies the weights of
 a Gaussian actor and its critics into numpy once per epoch (``refresh``, in ``FlatStack``'s layout: one
 matmul for every network's first layer, one batched matmul per later layer) and takes the Gaussian noise for
-the whole epoch as an argument, drawn up front by the caller. ``step`` returns what
-``ActorCritic.step`` returns: ``a = mu + sigma * noise``, ``log pi(a|s)`` summed over action dimensions, and
-the critics' values. Only Gaussian actors with activations numpy has (tanh, relu, elu) take this path.
+the whole epoch as an argument, drawn up front by the caller (``begin_epoch``). ``step`` returns the action
+``a = mu + sigma * noise``, the mean and the critics' values; ``log pi(a|s)`` (summed over action dimensions)
+follows for the whole epoch at once from ``log_prob`` (what ``ActorCritic.step`` returns, in two calls).
+Only Gaussian actors with activations numpy has (tanh, relu, elu) take this path.
 """
 
 from __future__ import annotations
@@ -68,12 +69,20 @@ class NumpyPolicy:
                 h = self._act(h)
         return h
 
-    def step(self, obs: np.ndarray, noise: np.ndarray) -> tuple[np.ndarray, ...]:
-        """(action [E, A], log_prob [E], value [E], cost value [E] or [E, m]) for ``noise [E, A]`` standard
-        normal."""
+    def begin_epoch(self, noise: np.ndarray) -> None:
+        """Take the epoch's standard-normal noise ``[T, E, A]``: ``sigma * noise`` is formed for all steps at
+        once (elementwise, the same numbers as step by step)."""
+        self.scaled_noise = self.std * noise
+
+    def step(self, obs: np.ndarray, t: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(action ``mu + sigma noise[t]`` [E, A], mean mu [E, A], value [E], cost value [E] or [E, m]) of step
+        ``t`` of the epoch (``begin_epoch``); the log-probs follow for the whole epoch from ``log_prob``."""
         out = self.forward(obs)
         mean = out[0, :, : self.act_dim]
-        act = (mean + self.std * noise).astype(np.float32)
+        return mean + self.scaled_noise[t], mean, *critic_values(out, self.m)
+
+    def log_prob(self, act: np.ndarray, mean: np.ndarray) -> np.ndarray:
+        """``log pi(a|s)`` summed over the action dimensions, ``[...]`` for ``act``, ``mean [..., A]`` float32
+        (row by row the numbers of one call per step: every operation is elementwise or per row)."""
         z = (act - mean) / self.std
-        logp = (-0.5 * np.einsum("ij,ij->i", z, z) - self.logp_const).astype(np.float32)
-        return act, logp, *critic_values(out, self.m)
+        return (-0.5 * np.einsum("...j,...j->...", z, z) - self.logp_const).astype(np.float32)

@@ -119,7 +119,9 @@ def test_numpy_policy_step_equals_actor_critic(hidden, m):
     policy = NumpyPolicy(agent)
     obs = torch.randn(4, 5)
     noise = torch.randn(4, 3)
-    act, logp, v, vc = policy.step(obs.numpy(), noise.numpy())
+    policy.begin_epoch(noise.numpy()[None])
+    act, mean, v, vc = policy.step(obs.numpy(), 0)
+    logp = policy.log_prob(act, mean)
     dist = agent.actor.distribution(obs)
     expected_act = dist.mean + dist.stddev * noise
     np.testing.assert_allclose(act, expected_act.detach().numpy(), atol=1e-6)
@@ -138,3 +140,71 @@ def test_fast_collect_stores_the_actions_log_probs():
     dist = collector.agent.actor.distribution_from_params(batch.old_params)
     np.testing.assert_allclose(batch.logp.numpy(), dist.log_prob(batch.act).numpy(), atol=1e-5)
     assert float(batch.act.std()) > 0.1  # actions were sampled, not the mean
+
+
+def test_numpy_policy_epoch_log_probs_equal_step_by_step_ones():
+    """Catches the epoch-at-once log-probs (and sigma * noise formed for the whole epoch) differing from one
+    call per step, the arithmetic of the rollout before: bit for bit, so a fixed seed's run is unchanged."""
+    from cmdp.policies.numpy_policy import NumpyPolicy
+
+    space = gym.spaces.Box(-np.inf, np.inf, (5,), np.float64)
+    agent = make_actor_critic(space, gym.spaces.Box(-1, 1, (3,), np.float32), hidden=(16, 16))
+    with torch.no_grad():
+        agent.actor.log_std.copy_(torch.tensor([0.3, -0.5, 0.1]))
+    policy = NumpyPolicy(agent)
+    T, E = 50, 2
+    noise = torch.randn(T, E, 3).numpy()
+    obs = torch.randn(T, E, 5).numpy()
+    policy.begin_epoch(noise)
+    acts, means = zip(*(policy.step(obs[t], t)[:2] for t in range(T)), strict=True)
+    epoch_logp = policy.log_prob(np.stack(acts), np.stack(means))
+    for t in range(T):  # the per-step formulas of the rollout before
+        mean = policy.forward(obs[t])[0, :, :3]
+        act = (mean + policy.std * noise[t]).astype(np.float32)
+        z = (act - mean) / policy.std
+        logp = (-0.5 * np.einsum("ij,ij->i", z, z) - policy.logp_const).astype(np.float32)
+        np.testing.assert_array_equal(acts[t], act)
+        np.testing.assert_array_equal(epoch_logp[t], logp)
+
+
+def test_step_cost_matrix_equals_step_costs_per_key():
+    """Catches the one-pass cost matrix departing from ``step_costs`` key by key: masked entries (``_key``),
+    the cost of an ended episode's last step in ``final_info``, a key missing from the step, a key given only
+    by ``final_info``, and a non-finite cost named by its key."""
+    from cmdp.envs import step_cost_matrix, step_costs
+
+    done = np.array([False, True, False, True])
+    infos = {"a": np.array([1.0, 2.0, 3.0, 4.0]), "_a": np.array([True, True, False, True]),
+             "b": np.array([1, 0, 1, 1]),
+             "final_info": {"a": np.array([0.0, 7.0, 0.0, 8.0]), "c": np.array([0.0, 5.0, 0.0, 6.0])}}
+    keys = ("a", "b", "c", "missing")
+    expected = np.stack([step_costs(infos, done, k) for k in keys], axis=1)
+    np.testing.assert_array_equal(step_cost_matrix(infos, done, keys), expected)
+    not_done = np.zeros(4, dtype=bool)
+    np.testing.assert_array_equal(step_cost_matrix(infos, not_done, keys),
+                                  np.stack([step_costs(infos, not_done, k) for k in keys], axis=1))
+    with pytest.raises(FloatingPointError, match="'b'"):
+        step_cost_matrix({"a": np.ones(4), "b": np.array([0.0, np.nan, 0.0, 0.0])}, not_done, ("a", "b"))
+
+
+@pytest.mark.parametrize("m", [1, 2])
+def test_stacked_output_readers(m):
+    """Catches the one reader of a stacked output taking the wrong rows or columns: the actor's distribution
+    from row 0's first columns, the value from row 1, the cost value(s) from row 2, for torch and numpy."""
+    from cmdp.policies.stacked import actor_distribution, critic_values
+
+    space = gym.spaces.Box(-np.inf, np.inf, (4,), np.float64)
+    agent = make_actor_critic(space, gym.spaces.Box(-1, 1, (2,), np.float32), hidden=(8,), n_costs=m)
+    obs = torch.randn(6, 4)
+    with torch.no_grad():
+        width = 3  # the actor's 2 columns, padded
+        out = torch.zeros(3, 6, width)
+        out[0, :, :2] = agent.actor.net(obs)
+        out[1, :, :1] = agent.reward_critic.net(obs)
+        out[2, :, :m] = agent.cost_critic.net(obs)
+        dist, plain = actor_distribution(agent.actor, out, 2), agent.actor.distribution(obs)
+        torch.testing.assert_close(dist.mean, plain.mean, rtol=0, atol=0)
+        torch.testing.assert_close(dist.stddev, plain.stddev, rtol=0, atol=0)
+        for values in (critic_values(out, m), critic_values(out.numpy(), m)):
+            np.testing.assert_array_equal(values[0], agent.reward_critic(obs).numpy())
+            np.testing.assert_array_equal(values[1], agent.cost_critic(obs).numpy())
