@@ -86,9 +86,9 @@ class RunningEpisodes:
 
     def close(self, ended: np.ndarray) -> list[Episode]:
         """The episodes of the envs where ``ended [E]`` (in env order), whose sums restart at zero."""
-        episodes = []
+        episodes: list[Episode] = []
         for i in np.flatnonzero(ended):
-            episode = (self.ret[i], self.cost[i].sum(), float(self.length[i]), self.disc_cost[i].sum())
+            episode: Episode = (self.ret[i], self.cost[i].sum(), float(self.length[i]), self.disc_cost[i].sum())
             if self.m > 1:
                 episode += (*self.cost[i], *self.disc_cost[i])
             episodes.append(episode)
@@ -152,7 +152,7 @@ class Collector:
         for t in range(T):
             exchange.step(self.obs)
             self._step(t, buf)
-        if fast is not None:
+        if fast is not None and buf.mean is not None:
             buf.logp[:] = fast.log_prob(buf.act, buf.mean)
         self.last_cost_sum = float(buf.cost.sum())
         for _ in range(T, rounds):
@@ -166,6 +166,7 @@ class Collector:
         obs_n = self.normalizer.normalize(self.obs)
         buf.obs[t] = obs_n
         if self.fast is not None:  # the log-probs follow after the epoch, from the stored means
+            assert buf.mean is not None
             act, buf.mean[t], v, vc = self.fast.step(obs_n, t)
             env_act = np.minimum(np.maximum(act, self.act_low), self.act_high)  # np.clip, without its wrapper
         else:
