@@ -25,7 +25,7 @@ import contextlib
 import dataclasses
 import datetime
 import os
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from typing import TYPE_CHECKING, Any
 
 import torch
@@ -201,7 +201,7 @@ def weighted_mean(values: torch.Tensor, weight: float) -> torch.Tensor:
     return (total[:-1] / total[-1]).reshape(values.shape).to(values.dtype)
 
 
-def average_gradients(params: Iterable[torch.nn.Parameter], weight: float) -> None:
+def average_gradients(params: Iterable[torch.Tensor], weight: float) -> None:
     """Replace each gradient by the sample-weighted mean of the ranks' gradients (one flat all-reduce).
 
     With per-rank losses that are means over ``weight`` samples, the result is the gradient of the mean loss
@@ -258,8 +258,8 @@ def _learner_wait_group() -> Any:
     return _learner_group
 
 
-def shared_update(update: Callable[[Batch], dict[str, float]], batch: Batch, agent: torch.nn.Module,
-                  algorithm: Any, mode: str = "learner") -> dict[str, float]:
+def shared_update(update: Callable[[Batch], Mapping[str, float | str]], batch: Batch, agent: torch.nn.Module,
+                  algorithm: Any, mode: str = "learner") -> Mapping[str, float | str]:
     """``update(batch)`` (an algorithm's update; returns its metrics) as the ranks share it under ``mode``.
 
     ``allreduce``: every rank calls ``update`` on its own batch (the algorithm's collectives do the rest).

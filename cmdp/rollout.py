@@ -26,7 +26,7 @@ from cmdp import distributed
 from cmdp.advantages import gae
 from cmdp.batch import Batch, EpisodeStats
 from cmdp.envs import final_observations, step_cost_matrix
-from cmdp.errors import NonFiniteError
+from cmdp.errors import BadInputError, NonFiniteError
 from cmdp.policies import ActorCritic, IdentityNormalizer, RunningNormalizer
 from cmdp.policies.numpy_policy import NumpyPolicy
 from cmdp.policies.stacked import StackedMLP, actor_distribution, critic_values
@@ -128,6 +128,8 @@ class Collector:
             self.act_shape: tuple[int, ...] = ()
             self.act_dtype: type = np.int64
         else:
+            if not isinstance(space, gym.spaces.Box):  # make_actor_critic refused anything else already
+                raise BadInputError(f"the action space must be Box or Discrete, got {space}")
             self.act_low, self.act_high = space.low, space.high
             self.act_shape, self.act_dtype = (int(np.prod(space.shape)),), np.float32
         # One batched forward of the actor and both critics per step (see StackedMLP), refreshed each epoch.

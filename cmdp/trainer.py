@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -134,7 +134,7 @@ def train(train_cfg: TrainConfig, algo_cfg: Any, resume: bool = False, trust_che
     epoch, saved = start_epoch, start_epoch
     wall = time.perf_counter()
 
-    def update(batch: Any) -> dict[str, Any]:  # every rank's batch -> one update (--dist-update)
+    def update(batch: Any) -> Mapping[str, Any]:  # every rank's batch -> one update (--dist-update)
         return distributed.shared_update(algorithm.update, batch, agent, algorithm, train_cfg.dist_update)
 
     try:
@@ -171,7 +171,7 @@ class EpochResult:
     when each part ended (``time.perf_counter()`` seconds)."""
 
     batch: Any
-    metrics: dict[str, float]
+    metrics: Mapping[str, Any]
     t_start: float
     t_collected: float
     t_updated: float
@@ -184,7 +184,7 @@ class EpochResult:
                 "wall_time": time.perf_counter() - wall_start}
 
 
-def run_epoch(collector: Any, update: Callable[[Any], dict[str, Any]], parameters: Iterable[torch.Tensor],
+def run_epoch(collector: Any, update: Callable[[Any], Mapping[str, Any]], parameters: Iterable[torch.Tensor],
               steps_per_env: int, epoch: int, note: str = "") -> EpochResult:
     """Collect ``steps_per_env`` steps per env with ``collector``, call ``update`` (the algorithm's update, or
     its rank-shared form) on the batch and return its metrics, and refuse

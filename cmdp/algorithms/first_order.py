@@ -119,6 +119,7 @@ class MinibatchOptimizer:
         sq[0] = sq[0] + sum(p.grad.pow(2).sum() for p in self.actor_extra if p.grad is not None)
         scale = (self.config.max_grad_norm / (sq.sqrt() + 1e-6)).clamp(max=1.0)
         for p in self.stack.parameters():
+            assert p.grad is not None  # every stack parameter is in each loss
             p.grad.mul_(scale.view(-1, 1, 1))
         for p in self.actor_extra:
             if p.grad is not None:

@@ -107,7 +107,7 @@ class PackedBatch:
             fields[name] = rows[:, start] if squeeze else rows[:, start:stop]
         for name in self.other:
             fields[name] = getattr(self.batch, name)[idx]
-        return dataclasses.replace(self.batch, **fields)
+        return dataclasses.replace(self.batch, **fields)  # type: ignore[arg-type]  # fields are the tensor ones
 
 
 class FlatEngine:
@@ -162,14 +162,14 @@ class FlatEngine:
         with torch.no_grad():
             dy = torch.zeros_like(y)
             dy[0, :, : self.actor_width] = grads[0]
-            losses = [loss_pi.detach().view(1)]
+            parts = [loss_pi.detach().view(1)]
             for k, target in enumerate(self.targets(mb), start=1):  # [B] or, m value heads, [B, m]
                 value = y[k, :, 0] if target.dim() == 1 else y[k, :, : target.shape[1]]
                 diff = value - target
-                losses.append(diff.square().mean().view(1))
+                parts.append(diff.square().mean().view(1))
                 dy[k, :, : (1 if target.dim() == 1 else target.shape[1])] = \
                     (diff * (2.0 / diff.numel())).view(diff.shape[0], -1)
-            losses = torch.cat(losses)
+            losses = torch.cat(parts)
             stack.backward(dy)
             for g, out in zip(grads[1:], stack.extra_grads, strict=True):
                 if g is None:

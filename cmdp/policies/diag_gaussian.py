@@ -51,8 +51,8 @@ class DiagGaussian(Distribution):
         per_state = self.log_std.sum(-1) + self.loc.shape[-1] * (0.5 + _HALF_LOG_2PI)
         return per_state.expand(self.batch_shape)
 
-    def rsample(self, sample_shape: torch.Size = torch.Size()) -> torch.Tensor:  # noqa: B008
-        shape = self._extended_shape(sample_shape)
+    def rsample(self, sample_shape: torch.Size | list[int] | tuple[int, ...] = torch.Size()) -> torch.Tensor:  # noqa: B008
+        shape = self._extended_shape(torch.Size(sample_shape))
         return self.loc + torch.randn(shape, dtype=self.loc.dtype) * self.log_std.exp()
 
     def as_independent(self) -> Independent:

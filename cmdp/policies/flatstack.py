@@ -63,7 +63,10 @@ class FlatStack:
         self.flat = torch.zeros(total, dtype=dtype)
         self.grad = torch.zeros(total, dtype=dtype)
         self.owner = torch.zeros(total, dtype=torch.long)
-        self.w, self.b, self.gw, self.gb = [], [], [], []
+        self.w: list[torch.Tensor] = []  # views into flat / grad, one per layer
+        self.b: list[torch.Tensor] = []
+        self.gw: list[torch.Tensor] = []
+        self.gb: list[torch.Tensor] = []
         offset = 0
         for layer, (ws, bs) in enumerate(shapes):
             for shape, vals, grads in ((ws, self.w, self.gw), (bs, self.b, self.gb)):

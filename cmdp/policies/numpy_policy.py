@@ -16,6 +16,7 @@ import math
 
 import numpy as np
 
+from cmdp.errors import BadInputError
 from cmdp.policies.flatstack import FlatStack
 from cmdp.policies.networks import ActorCritic, GaussianActor
 from cmdp.policies.stacked import critic_values
@@ -28,10 +29,13 @@ class NumpyPolicy:
 
     def __init__(self, agent: ActorCritic) -> None:
         if not self.supports(agent):
-            raise ValueError("NumpyPolicy needs a GaussianActor and critics FlatStack can stack")
+            raise BadInputError("NumpyPolicy needs a GaussianActor and critics FlatStack can stack")
         self.agent = agent
-        self.stack = FlatStack([agent.actor.net, agent.reward_critic.net, agent.cost_critic.net])
-        self.act_dim = agent.actor.act_dim
+        actor = agent.actor
+        assert isinstance(actor, GaussianActor)  # supports() checked it
+        self.actor = actor
+        self.stack = FlatStack([actor.net, agent.reward_critic.net, agent.cost_critic.net])
+        self.act_dim = actor.act_dim
         self.m = getattr(agent.cost_critic, "outputs", 1)  # value heads of the cost critic (constraints)
         self.refresh()
 
@@ -45,7 +49,7 @@ class NumpyPolicy:
         self.stack.pack()
         self.w = [w.detach().numpy().copy() for w in self.stack.w]
         self.b = [b.detach().numpy().copy() for b in self.stack.b]
-        log_std = self.agent.actor.log_std.detach().numpy().astype(np.float32)
+        log_std = self.actor.log_std.detach().numpy().astype(np.float32)
         self.std = np.exp(log_std)
         self.logp_const = np.float32(log_std.sum() + self.act_dim * _HALF_LOG_2PI)
 
