@@ -24,3 +24,28 @@ def test_helper_module_names_are_unique_and_conftests_leave_sys_path_alone():
     assert repeated == []
     for conftest in TESTS.rglob("conftest.py"):
         assert "sys.path" not in conftest.read_text(), conftest
+
+
+def test_the_contributors_guide_names_every_module():
+    """docs/contributing.md's tree is the map a newcomer reads: a module added (or moved) without a line there
+    fails here. Exempt: the algorithm modules (one per registry name, the guide states the rule) and the
+    subcommand modules (one per `cmdp` subcommand, likewise)."""
+    from cmdp.algorithms import ALGORITHMS
+
+    guide = (ROOT / "docs" / "contributing.md").read_text()
+    exempt = {f"{name}.py" for name in ALGORITHMS}
+    unnamed = []
+    for package in ("cmdp", "tasks"):
+        for path in sorted((ROOT / package).rglob("*.py")):
+            rel = path.relative_to(ROOT)
+            if path.name in ("__init__.py", "__main__.py") or rel.parts[:2] == ("cmdp", "commands"):
+                continue
+            if rel.parts[:2] == ("cmdp", "algorithms") and path.name in exempt:
+                continue
+            if package == "tasks" and len(rel.parts) > 2:  # a task family's folder is named as a whole
+                if f"{rel.parts[1]}/" not in guide:
+                    unnamed.append(str(rel))
+                continue
+            if path.name not in guide:
+                unnamed.append(str(rel))
+    assert unnamed == []
