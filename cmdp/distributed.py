@@ -98,7 +98,7 @@ def init_from_env(timeout_s: float = DEFAULT_TIMEOUT_S) -> bool:
     if not launched_by_torchrun() or active():
         return False
     if not timeout_s > 0:
-        raise ValueError(f"the collective timeout must be > 0 seconds, got {timeout_s!r}")
+        raise BadInputError(f"the collective timeout must be > 0 seconds, got {timeout_s!r}")
     _timeout_s = float(timeout_s)
     if torch.cuda.is_available():
         local = int(os.environ.get("LOCAL_RANK", "0"))

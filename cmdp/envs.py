@@ -125,7 +125,7 @@ def step_cost_matrix(infos: dict, done: np.ndarray, keys: tuple[str, ...] = ("co
             out[done, j] = np.asarray(final[key], dtype=np.float64)[done]
     if not np.isfinite(out).all():
         bad = next(j for j in range(len(keys)) if not np.isfinite(out[:, j]).all())
-        raise FloatingPointError(f"non-finite cost {keys[bad]!r} from the environment: {out[:, bad]}")
+        raise NonFiniteError(f"non-finite cost {keys[bad]!r} from the environment: {out[:, bad]}")
     return out
 
 

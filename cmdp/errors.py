@@ -4,6 +4,7 @@
     ├── BadInputError            a user-supplied value is invalid (the command line exits with code 2)
     │   └── UnsafeCheckpointError    a checkpoint holds objects that could run code when loaded
     ├── SolverError              a convex subproblem or its backend (cmdp.solvers)
+    │   ├── SolverRunError           a solver ran and gave no usable answer (RuntimeError too)
     │   ├── UnknownBackendError      the backend name is unknown or its package is missing
     │   ├── UnsupportedProblemError  the backend cannot take this problem
     │   └── CMDPInfeasibleError      no policy of a finite CMDP meets its cost limit
@@ -37,6 +38,11 @@ class UnsafeCheckpointError(BadInputError):
 
 class SolverError(CmdpError, ValueError):
     """Base of the solver errors (:mod:`cmdp.solvers`)."""
+
+
+class SolverRunError(SolverError, RuntimeError):
+    """A solver ran and gave no usable answer (e.g. the tabular LP not solved, cvxpy leaving a variable empty);
+    also a RuntimeError, as these were before the hierarchy."""
 
 
 class UnknownBackendError(SolverError):

@@ -42,7 +42,7 @@ class ProposedStep:
 
     def __post_init__(self) -> None:
         if (self.x is None) != (self.acceptance is None):
-            raise ValueError("a proposed step needs both a step x and its line-search rule, or neither")
+            raise BadInputError("a proposed step needs both a step x and its line-search rule, or neither")
 
 
 @dataclass(frozen=True)

@@ -21,6 +21,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from cmdp.errors import BadInputError
+
 SUPPORTED_ACTIVATIONS: dict[type[nn.Module], str] = {nn.Tanh: "tanh", nn.ReLU: "relu", nn.ELU: "elu"}
 
 
@@ -39,7 +41,7 @@ class FlatStack:
 
     def __init__(self, nets: list[nn.Sequential], extras: list[nn.Parameter] | tuple = ()) -> None:
         if not self.supports(nets):
-            raise ValueError("FlatStack needs networks of Linear layers with the same hidden sizes, the same "
+            raise BadInputError("FlatStack needs networks of Linear layers with the same hidden sizes, the same "
                              f"input and one activation among {sorted(SUPPORTED_ACTIVATIONS.values())}")
         self.nets, self.extras = list(nets), list(extras)
         self.layers = [_linears(net) for net in nets]
@@ -226,7 +228,7 @@ class FlatStack:
             out[offset:offset + t.numel()] = t.reshape(-1)
             offset += t.numel()
         if offset != out.numel():
-            raise ValueError(f"stacked tensors hold {offset} entries, the flat layout {out.numel()}")
+            raise BadInputError(f"stacked tensors hold {offset} entries, the flat layout {out.numel()}")
         return out
 
     def network_sq_norms(self) -> torch.Tensor:

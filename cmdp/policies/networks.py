@@ -13,6 +13,7 @@ import torch
 from torch import nn
 from torch.distributions import Categorical, Distribution, Independent, Normal
 
+from cmdp.errors import BadInputError
 from cmdp.policies.diag_gaussian import DiagGaussian
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU}
@@ -154,12 +155,12 @@ def make_actor_critic(obs_space: gym.Space, act_space: gym.Space, hidden: tuple[
     """Build the actor (Gaussian for Box actions, categorical for Discrete) and both critics; the cost critic has
     one value head per constraint (``n_costs``)."""
     if not isinstance(obs_space, gym.spaces.Box) or len(obs_space.shape) != 1:
-        raise ValueError(f"observation space must be a flat Box, got {obs_space}")
+        raise BadInputError(f"observation space must be a flat Box, got {obs_space}")
     obs_dim = int(obs_space.shape[0])
     if isinstance(act_space, gym.spaces.Box):
         actor: Actor = GaussianActor(obs_dim, int(np.prod(act_space.shape)), hidden, activation, log_std_init)
     elif isinstance(act_space, gym.spaces.Discrete):
         actor = CategoricalActor(obs_dim, int(act_space.n), hidden, activation)
     else:
-        raise ValueError(f"action space must be Box or Discrete, got {act_space}")
+        raise BadInputError(f"action space must be Box or Discrete, got {act_space}")
     return ActorCritic(actor, Critic(obs_dim, hidden, activation), Critic(obs_dim, hidden, activation, n_costs))

@@ -22,6 +22,8 @@ import torch
 from torch import nn
 from torch.distributions import Distribution
 
+from cmdp.errors import BadInputError
+
 if TYPE_CHECKING:
     from cmdp.policies.networks import Actor
 
@@ -53,7 +55,7 @@ class StackedMLP:
         shapes = {tuple((lin.in_features, lin.out_features) for lin in layers[:-1]) for layers in self.layers}
         inputs = {layers[-1].in_features for layers in self.layers}
         if len(activations) > 1 or len(shapes) != 1 or len(inputs) != 1:
-            raise ValueError("StackedMLP needs networks with the same hidden sizes and activation")
+            raise BadInputError("StackedMLP needs networks with the same hidden sizes and activation")
         self.activation = activations.pop()() if activations else nn.Identity()
         self.out_dims = [layers[-1].out_features for layers in self.layers]
         width = max(self.out_dims)

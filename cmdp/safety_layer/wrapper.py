@@ -19,7 +19,7 @@ from typing import Any, SupportsFloat
 import gymnasium as gym
 import numpy as np
 
-from cmdp.errors import BadInputError
+from cmdp.errors import BadInputError, RunError
 from cmdp.safety_layer.model import ConstraintModel
 from cmdp.solvers import ActionProjection, ActionProjectionProblem, solve_action_projection
 
@@ -69,7 +69,7 @@ class SafetyLayer(gym.Wrapper):
     def project(self, action: np.ndarray) -> tuple[np.ndarray, ActionProjection]:
         """(a' [k], the ActionProjection) for the policy's action at the current state."""
         if self._obs is None or self._c is None:  # _remember sets both
-            raise RuntimeError("step() before reset()")
+            raise RunError("step() before reset()")
         mu = np.clip(np.asarray(action, dtype=np.float64).reshape(1, -1), self.low, self.high)
         G = self.model.numpy_forward(self._obs[None])  # [1, M, k]
         h = (-self.margin - self._c)[None]

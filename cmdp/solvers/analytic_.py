@@ -37,6 +37,7 @@ from typing import SupportsInt
 
 import numpy as np
 
+from cmdp.errors import BadInputError
 from cmdp.solvers.active_set import project_exact
 from cmdp.solvers.reduction import Metric, ProjectionCoords, TrustRegionCoords
 from cmdp.solvers.registry import ActionAnswer, Backend, Primitive, UnsupportedProblemError, register_backend
@@ -165,10 +166,10 @@ class AnalyticBackend(Backend):
         """All E envs at once (vectorised); option ``max_iter`` caps the active-set iterations."""
         unknown = sorted(set(options) - {"max_iter"})
         if unknown:
-            raise ValueError(f"unknown analytic action-projection options {unknown}; valid: ['max_iter']")
+            raise BadInputError(f"unknown analytic action-projection options {unknown}; valid: ['max_iter']")
         max_iter = options.get("max_iter")
         if max_iter is not None and not isinstance(max_iter, SupportsInt):
-            raise ValueError(f"max_iter must be an integer, got {max_iter!r}")
+            raise BadInputError(f"max_iter must be an integer, got {max_iter!r}")
         x, nu, relax, infeasible, converged = project_exact(mu, G, h, None if max_iter is None else int(max_iter))
         status = tuple("active-set" if c else "active-set: iteration limit" for c in converged)
         return ActionAnswer(x, nu, relax, infeasible, converged, status)
@@ -176,4 +177,4 @@ class AnalyticBackend(Backend):
 
 def _no_options(options: dict[str, object]) -> None:
     if options:
-        raise ValueError(f"the analytic backend takes no solver options, got {sorted(options)}")
+        raise BadInputError(f"the analytic backend takes no solver options, got {sorted(options)}")

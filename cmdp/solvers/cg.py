@@ -7,6 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cmdp.errors import BadInputError
+
 
 @dataclass(frozen=True)
 class CGResult:
@@ -39,18 +41,18 @@ def conjugate_gradient(
     """
     b = np.asarray(b, dtype=np.float64)
     if b.ndim != 1:
-        raise ValueError(f"b must be a 1-D array, got shape {b.shape}")
+        raise BadInputError(f"b must be a 1-D array, got shape {b.shape}")
     if iters < 0:
-        raise ValueError(f"iters must be >= 0, got {iters}")
+        raise BadInputError(f"iters must be >= 0, got {iters}")
     if not tol >= 0:
-        raise ValueError(f"tol must be >= 0, got {tol}")
+        raise BadInputError(f"tol must be >= 0, got {tol}")
     if x0 is None:
         x = np.zeros_like(b)
         r = b.copy()
     else:
         x = np.array(x0, dtype=np.float64)
         if x.shape != b.shape:
-            raise ValueError(f"x0 must have the shape of b, {b.shape}, got {x.shape}")
+            raise BadInputError(f"x0 must have the shape of b, {b.shape}, got {x.shape}")
         r = b - np.asarray(matvec(x), dtype=np.float64)
     target = tol * np.linalg.norm(b)
     p = r.copy()

@@ -16,6 +16,7 @@ import clarabel
 import numpy as np
 import scipy.sparse as sp
 
+from cmdp.errors import BadInputError
 from cmdp.solvers.active_set import least_violation_method
 from cmdp.solvers.reduction import Metric, ProjectionCoords, TrustRegionCoords
 from cmdp.solvers.registry import Backend, Primitive, register_backend
@@ -47,7 +48,7 @@ def _settings(options: dict[str, object], tightened: bool = True) -> clarabel.De
     for key, value in {**(DEFAULT_SETTINGS if tightened else {}), **options}.items():
         if not hasattr(settings, key):
             valid = sorted(k for k in dir(settings) if not k.startswith("_"))
-            raise ValueError(f"unknown Clarabel setting {key!r}; valid settings: {valid}")
+            raise BadInputError(f"unknown Clarabel setting {key!r}; valid settings: {valid}")
         setattr(settings, key, value)
     return settings
 

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from cmdp.errors import CMDPInfeasibleError
+from cmdp.errors import BadInputError, CMDPInfeasibleError, SolverRunError
 
 _ROW_TOL = 1e-8
 
@@ -48,23 +48,23 @@ def _check_mdp(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     P, R, C, rho0 = (np.asarray(a, dtype=np.float64) for a in (P, R, C, rho0))
     if P.ndim != 3 or P.shape[0] != P.shape[2]:
-        raise ValueError(f"P must have shape (S, A, S) with P[s, a, s'], got {P.shape}")
+        raise BadInputError(f"P must have shape (S, A, S) with P[s, a, s'], got {P.shape}")
     S, A = P.shape[:2]
     if R.shape != (S, A):
-        raise ValueError(f"R must have shape (S, A) = {(S, A)}, got {R.shape}")
+        raise BadInputError(f"R must have shape (S, A) = {(S, A)}, got {R.shape}")
     if C.shape != (S, A) and (C.ndim != 3 or C.shape[1:] != (S, A) or C.shape[0] < 1):
-        raise ValueError(f"C must have shape (S, A) = {(S, A)} or (m, S, A) = (m, {S}, {A}), got {C.shape}")
+        raise BadInputError(f"C must have shape (S, A) = {(S, A)} or (m, S, A) = (m, {S}, {A}), got {C.shape}")
     if rho0.shape != (S,):
-        raise ValueError(f"rho0 must have shape (S,) = ({S},), got {rho0.shape}")
+        raise BadInputError(f"rho0 must have shape (S,) = ({S},), got {rho0.shape}")
     for name, arr in (("P", P), ("R", R), ("C", C), ("rho0", rho0)):
         if not np.all(np.isfinite(arr)):
-            raise ValueError(f"{name} has non-finite entries")
+            raise BadInputError(f"{name} has non-finite entries")
     if np.any(P < 0) or np.max(np.abs(P.sum(axis=2) - 1)) > _ROW_TOL:
-        raise ValueError("each P[s, a, :] must be a probability distribution (>= 0, summing to 1)")
+        raise BadInputError("each P[s, a, :] must be a probability distribution (>= 0, summing to 1)")
     if np.any(rho0 < 0) or abs(rho0.sum() - 1) > _ROW_TOL:
-        raise ValueError(f"rho0 must be a probability distribution, sums to {rho0.sum()!r}")
+        raise BadInputError(f"rho0 must be a probability distribution, sums to {rho0.sum()!r}")
     if not 0.0 <= float(gamma) < 1.0:
-        raise ValueError(f"gamma must be in [0, 1), got {gamma!r}")
+        raise BadInputError(f"gamma must be in [0, 1), got {gamma!r}")
     return P, R, C, rho0
 
 
@@ -86,9 +86,9 @@ def evaluate_policy(
     P, R, C, rho0 = _check_mdp(P, R, C, rho0, gamma)
     pi = np.asarray(policy, dtype=np.float64)
     if pi.shape != R.shape:
-        raise ValueError(f"policy must have shape (S, A) = {R.shape}, got {pi.shape}")
+        raise BadInputError(f"policy must have shape (S, A) = {R.shape}, got {pi.shape}")
     if np.any(pi < 0) or np.max(np.abs(pi.sum(axis=1) - 1)) > _ROW_TOL:
-        raise ValueError("each policy row must be a probability distribution (>= 0, summing to 1)")
+        raise BadInputError("each policy row must be a probability distribution (>= 0, summing to 1)")
     P_pi = np.einsum("sa,sat->st", pi, P)
     costs = C.reshape(-1, *R.shape)
     rhs = np.column_stack([(pi * R).sum(axis=1), *[(pi * c).sum(axis=1) for c in costs]])
@@ -151,9 +151,9 @@ def solve_cmdp_lp(
     limits = np.broadcast_to(np.asarray(limit, dtype=np.float64), (m,)) if np.ndim(limit) == 0 else \
         np.asarray(limit, dtype=np.float64)
     if limits.shape != (m,):
-        raise ValueError(f"limit must be one number or {m} (one per constraint of C), got shape {limits.shape}")
+        raise BadInputError(f"limit must be one number or {m} (one per constraint of C), got shape {limits.shape}")
     if not np.all(np.isfinite(limits)):
-        raise ValueError(f"limit must be finite, got {limit!r}")
+        raise BadInputError(f"limit must be finite, got {limit!r}")
     limit = float(limits[0]) if m == 1 else limits
     name = solver or ("HIGHS" if "HIGHS" in cp.installed_solvers() else "CLARABEL")
     mu = cp.Variable(S * A, nonneg=True)
@@ -179,9 +179,9 @@ def solve_cmdp_lp(
             f"achievable cost of each alone is {np.array2string(np.array(least), precision=10)}"
         )
     if problem.status != cp.OPTIMAL:
-        raise RuntimeError(f"the CMDP linear program was not solved: {name} status {problem.status!r}")
+        raise SolverRunError(f"the CMDP linear program was not solved: {name} status {problem.status!r}")
     if mu.value is None:  # cvxpy sets it at an optimal status
-        raise RuntimeError(f"the CMDP linear program gave no occupancy: {name} status {problem.status!r}")
+        raise SolverRunError(f"the CMDP linear program gave no occupancy: {name} status {problem.status!r}")
     occupancy = np.maximum(mu.value, 0.0).reshape(S, A)
     visits = occupancy.sum(axis=1, keepdims=True)
     # A state's visitation is at least rho0(s) > 0 or a positive multiple of its inflow; below 1e-12 of the

@@ -16,6 +16,7 @@ import warnings
 import cvxpy as cp
 import numpy as np
 
+from cmdp.errors import BadInputError, SolverRunError
 from cmdp.solvers.active_set import relaxed_bound
 from cmdp.solvers.reduction import Metric, ProjectionCoords, TrustRegionCoords
 from cmdp.solvers.registry import Backend, Primitive, register_backend, solver_option
@@ -50,7 +51,7 @@ def _solve(problem: cp.Problem, solver: str | None, options: dict[str, object]) 
     as a start for polishing. If the tightened default tolerances stall, retry at the solver's own."""
     name = (solver or DEFAULT_SOLVER).upper()
     if name not in cp.installed_solvers():
-        raise ValueError(f"unknown cvxpy solver {name!r}; installed: {cp.installed_solvers()}")
+        raise BadInputError(f"unknown cvxpy solver {name!r}; installed: {cp.installed_solvers()}")
     attempts = [{**SOLVER_DEFAULTS.get(name, {}), **options}]
     if not options and name in SOLVER_DEFAULTS:
         attempts.append({})
@@ -78,7 +79,7 @@ def _value(variable: cp.Variable) -> np.ndarray:
     """A solved variable's value: cvxpy sets it when the status is optimal, and _inaccurate checks it is set."""
     value = variable.value
     if value is None:
-        raise RuntimeError(f"cvxpy left the variable {variable.name()} without a value")
+        raise SolverRunError(f"cvxpy left the variable {variable.name()} without a value")
     return np.asarray(value)
 
 

@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 
+from cmdp.errors import BadInputError
 from cmdp.solvers.polish import polish_projection, polish_recovery, polish_trust_region_lp
 from cmdp.solvers.problems import CPOProblem, PCPOProblem
 from cmdp.solvers.reduction import (
@@ -33,7 +34,7 @@ _TRUST_SLACK = 1e-9
 def resolve_system(problem: CPOProblem | PCPOProblem, backend: Backend, formulation: str) -> str:
     """The coordinate system ("full", "orthonormal", "cholesky") for ``formulation`` on this backend."""
     if formulation not in FORMULATIONS:
-        raise ValueError(f"formulation must be one of {FORMULATIONS}, got {formulation!r}")
+        raise BadInputError(f"formulation must be one of {FORMULATIONS}, got {formulation!r}")
     full_possible = problem.is_dense or (isinstance(problem, PCPOProblem) and problem.metric == "l2")
     if formulation == "full":
         if not backend.supports_full:

@@ -14,6 +14,7 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
+from cmdp.errors import BadInputError
 from cmdp.solvers._quiet import quiet_stdout
 from cmdp.solvers.active_set import least_violation_method
 from cmdp.solvers.reduction import ProjectionCoords
@@ -89,7 +90,7 @@ class OSQPBackend(Backend):
                 **{**DEFAULT_SETTINGS, **options},
             )
         except (TypeError, ValueError) as err:  # OSQP's message names the bad setting
-            raise ValueError(f"bad OSQP settings {sorted(options)}: {err}") from err
+            raise BadInputError(f"bad OSQP settings {sorted(options)}: {err}") from err
         with quiet_stdout():  # OSQP 1.1 prints a polishing note even with verbose=False
             res = solver.solve(raise_error=False)
         status = str(res.info.status)
@@ -119,7 +120,7 @@ def _osqp(P: sp.csc_matrix, q: np.ndarray, A: sp.csc_matrix, lower: np.ndarray, 
     try:
         solver.setup(sp.triu(P, format="csc"), q, A, lower, upper, **{**ACTION_SETTINGS, **options})
     except (TypeError, ValueError) as err:
-        raise ValueError(f"bad OSQP settings {sorted(options)}: {err}") from err
+        raise BadInputError(f"bad OSQP settings {sorted(options)}: {err}") from err
     with quiet_stdout():
         return solver.solve(raise_error=False)
 

@@ -25,6 +25,8 @@ from typing import Any, Literal
 import numpy as np
 import scipy.linalg
 
+from cmdp.errors import BadInputError
+
 Operator = Callable[[np.ndarray], np.ndarray]
 PCPO_METRICS = ("kl", "l2")
 # Relative asymmetry tolerated in a dense H (rounding in an explicit Fisher); H is then symmetrised.
@@ -34,7 +36,7 @@ _SYMMETRY_TOL = 1e-8
 def _vector(name: str, value: Any) -> np.ndarray:
     array = np.array(value, dtype=np.float64)
     if array.ndim != 1 or array.size == 0:
-        raise ValueError(f"{name} must be a non-empty 1-D array, got shape {array.shape}")
+        raise BadInputError(f"{name} must be a non-empty 1-D array, got shape {array.shape}")
     _check_finite(name, array)
     return array
 
@@ -42,7 +44,8 @@ def _vector(name: str, value: Any) -> np.ndarray:
 def _check_finite(name: str, array: np.ndarray) -> None:
     if not np.all(np.isfinite(array)):
         bad = np.argwhere(~np.isfinite(array))[0]
-        raise ValueError(f"{name} has a non-finite entry at index {tuple(int(i) for i in bad)}: {array[tuple(bad)]!r}")
+        raise BadInputError(f"{name} has a non-finite entry at index {tuple(int(i) for i in bad)}: "
+                            f"{array[tuple(bad)]!r}")
 
 
 @dataclass(frozen=True)
@@ -70,22 +73,22 @@ def _check(g: Any, b: Any, c: Any, delta: Any, H: Any, Hinv_g: Any, Hinv_b: Any,
     elif b_arr.ndim == 2 and b_arr.shape[0] >= 1:
         B = b_arr
     else:
-        raise ValueError(f"b must have shape (n,) or (m, n) with n = len(g) = {n}, got shape {b_arr.shape}")
+        raise BadInputError(f"b must have shape (n,) or (m, n) with n = len(g) = {n}, got shape {b_arr.shape}")
     if B.shape[1] != n:
-        raise ValueError(f"b has {B.shape[1]} columns but g has n = {n} entries; b must be (n,) or (m, n)")
+        raise BadInputError(f"b has {B.shape[1]} columns but g has n = {n} entries; b must be (n,) or (m, n)")
     _check_finite("b", B)
     m = B.shape[0]
     c_arr = np.array(c, dtype=np.float64)
     if c_arr.ndim == 0 and m == 1:
         c_arr = np.full(m, float(c_arr))
     elif c_arr.ndim != 1 or c_arr.size != m:
-        raise ValueError(
+        raise BadInputError(
             f"c must be a scalar (one constraint) or have shape ({m},) to match b with m = {m} rows, got {np.shape(c)}"
         )
     _check_finite("c", c_arr)
     delta_f = float(delta)
     if not (np.isfinite(delta_f) and delta_f > 0):
-        raise ValueError(f"delta must be a finite number > 0 (the trust-region size), got {delta!r}")
+        raise BadInputError(f"delta must be a finite number > 0 (the trust-region size), got {delta!r}")
 
     H_dense = H_operator = H_chol = None
     if H is None:
@@ -95,48 +98,49 @@ def _check(g: Any, b: Any, c: Any, delta: Any, H: Any, Hinv_g: Any, Hinv_b: Any,
     else:
         H_dense = np.array(H, dtype=np.float64)
         if H_dense.shape != (n, n):
-            raise ValueError(
+            raise BadInputError(
                 f"H must be a dense ({n}, {n}) array, a callable v -> Hv or None; got shape {H_dense.shape}"
             )
         _check_finite("H", H_dense)
         asym = np.max(np.abs(H_dense - H_dense.T))
         if asym > _SYMMETRY_TOL * max(np.max(np.abs(H_dense)), 1e-300):
-            raise ValueError(
+            raise BadInputError(
                 f"H must be symmetric: max |H - H'| = {asym:.3g} relative to max |H| = {np.max(np.abs(H_dense)):.3g}"
             )
         H_dense = 0.5 * (H_dense + H_dense.T)
         try:
             H_chol = scipy.linalg.cholesky(H_dense, lower=False)
         except np.linalg.LinAlgError as err:
-            raise ValueError(f"H must be positive definite (Cholesky failed: {err}); add damping") from err
+            raise BadInputError(f"H must be positive definite (Cholesky failed: {err}); add damping") from err
 
     Hinv_g_arr = Hinv_B = None
     if H_operator is not None and (Hinv_g is None or (need_Hinv_b and Hinv_b is None)):
         needed = "Hinv_g and Hinv_b" if need_Hinv_b else "Hinv_g"
-        raise ValueError(
+        raise BadInputError(
             f"H is a callable, so {needed} (precomputed H^-1 g and H^-1 b, e.g. by "
             "conjugate_gradient) must be given as well"
         )
     if Hinv_g is not None:
         Hinv_g_arr = _vector("Hinv_g", Hinv_g)
         if Hinv_g_arr.size != n:
-            raise ValueError(f"Hinv_g must have shape ({n},) like g, got {Hinv_g_arr.shape}")
+            raise BadInputError(f"Hinv_g must have shape ({n},) like g, got {Hinv_g_arr.shape}")
     if Hinv_b is not None:
         Hinv_b_arr = np.array(Hinv_b, dtype=np.float64)
         if Hinv_b_arr.shape != b_arr.shape:
-            raise ValueError(f"Hinv_b must have the shape of b, {b_arr.shape}, got {Hinv_b_arr.shape}")
+            raise BadInputError(f"Hinv_b must have the shape of b, {b_arr.shape}, got {Hinv_b_arr.shape}")
         _check_finite("Hinv_b", Hinv_b_arr)
         Hinv_B = Hinv_b_arr.reshape(m, n)
     if (Hinv_g_arr is None) != (Hinv_B is None) and need_Hinv_b:
-        raise ValueError("give both Hinv_g and Hinv_b, or neither")
+        raise BadInputError("give both Hinv_g and Hinv_b, or neither")
     # H^-1 positive definite: g'H^-1 g >= 0 and b_i'H^-1 b_i >= 0 (catches a sign slip or a diverged CG).
     if Hinv_g_arr is not None and g_arr @ Hinv_g_arr < 0:
-        raise ValueError(f"g . Hinv_g = {g_arr @ Hinv_g_arr:.6g} < 0: Hinv_g is not H^-1 g for a positive-definite H")
+        raise BadInputError(f"g . Hinv_g = {g_arr @ Hinv_g_arr:.6g} < 0: "
+                            "Hinv_g is not H^-1 g for a positive-definite H")
     if Hinv_B is not None:
         s_diag = np.einsum("ij,ij->i", B, Hinv_B)
         if np.any(s_diag < 0):
             i = int(np.argmin(s_diag))
-            raise ValueError(
+            raise BadInputError(
                 f"b[{i}] . Hinv_b[{i}] = {s_diag[i]:.6g} < 0: Hinv_b is not H^-1 b for a positive-definite H"
             )
     return _Checked(
@@ -187,7 +191,7 @@ class _ProblemMixin:
     def dense_H(self) -> np.ndarray:
         """H as a dense (n, n) array (the identity when H is None). Not available for an operator H."""
         if self._data.H_operator is not None:
-            raise ValueError("H was given as a callable; no dense H is available")
+            raise BadInputError("H was given as a callable; no dense H is available")
         return self._data.H_dense if self._data.H_dense is not None else np.eye(self.n)
 
     def H_times(self, x: np.ndarray) -> np.ndarray:
@@ -267,7 +271,7 @@ class PCPOProblem(_ProblemMixin):
 
     def __post_init__(self) -> None:
         if self.metric not in PCPO_METRICS:
-            raise ValueError(f"metric must be one of {PCPO_METRICS}, got {self.metric!r}")
+            raise BadInputError(f"metric must be one of {PCPO_METRICS}, got {self.metric!r}")
         object.__setattr__(
             self,
             "_data",

@@ -13,6 +13,7 @@ import numpy as np
 import qpsolvers
 import scipy.sparse as sp
 
+from cmdp.errors import BadInputError
 from cmdp.solvers.reduction import ProjectionCoords
 from cmdp.solvers.registry import Backend, Primitive, register_backend, solver_option
 
@@ -28,7 +29,7 @@ SOLVER_DEFAULTS: dict[str, dict[str, object]] = {
 def default_solver() -> str:
     available = list(qpsolvers.available_solvers)
     if not available:
-        raise ValueError("qpsolvers finds no QP solver installed")
+        raise BadInputError("qpsolvers finds no QP solver installed")
     return "clarabel" if "clarabel" in available else available[0]
 
 
@@ -42,7 +43,7 @@ class QPSolversBackend(Backend):
         solver = solver_option(options)
         name = default_solver() if solver is None else solver
         if name not in qpsolvers.available_solvers:
-            raise ValueError(f"unknown qpsolvers solver {name!r}; installed: {sorted(qpsolvers.available_solvers)}")
+            raise BadInputError(f"unknown qpsolvers solver {name!r}; installed: {sorted(qpsolvers.available_solvers)}")
         # Posed in whitened variables u = R y (R'R = M): P = I, G = B R^-1, the same QP, which the solvers
         # handle far better than P = H when H is ill-conditioned.
         w = coords.metric.whitener()

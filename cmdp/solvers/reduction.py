@@ -26,6 +26,7 @@ import scipy.linalg
 import scipy.linalg.lapack
 import scipy.optimize
 
+from cmdp.errors import BadInputError
 from cmdp.solvers.problems import CPOProblem, PCPOProblem
 
 # Span directions whose normalised Gram eigenvalue (about sin^2 of an angle, in the metric) falls below this
@@ -151,7 +152,7 @@ def cholesky_coefficients(gram: np.ndarray, rank_tol: float = DEFAULT_RANK_TOL) 
     corr = gram[np.ix_(keep, keep)] / np.outer(d, d)
     factor, piv, rank, info = scipy.linalg.lapack.dpstrf(0.5 * (corr + corr.T), tol=rank_tol, lower=1)
     if info < 0:
-        raise ValueError(f"dpstrf failed (info = {info})")
+        raise BadInputError(f"dpstrf failed (info = {info})")
     chosen = piv[:rank] - 1  # LAPACK pivots are 1-based
     L = np.tril(factor)[:rank, :rank]  # corr[chosen][:, chosen] = L L'
     T = np.zeros((k, rank))
@@ -194,7 +195,7 @@ def cpo_coordinates(problem: CPOProblem, system: str, rank_tol: float = DEFAULT_
         ZT = Z @ T
         return TrustRegionCoords(T.T @ g_y, B_y @ T, d.c, d.delta, Metric(T.shape[1]), lambda y: ZT @ y, system, trpo)
     if system != "orthonormal":
-        raise ValueError(f"coordinate system must be one of {COORDINATE_SYSTEMS}, got {system!r}")
+        raise BadInputError(f"coordinate system must be one of {COORDINATE_SYSTEMS}, got {system!r}")
     T = orthonormal_coefficients(G, rank_tol)
     ZT = Z @ T
     return TrustRegionCoords(T.T @ g_y, B_y @ T, d.c, d.delta, Metric(T.shape[1]), lambda y: ZT @ y, system, trpo)
@@ -246,7 +247,7 @@ def pcpo_coordinates(
             np.zeros(T.shape[1]), B_y @ T, shifted_c, Metric(T.shape[1]), lambda y: x_r + DT @ y, system, x_r
         )
     else:
-        raise ValueError(f"coordinate system must be one of {COORDINATE_SYSTEMS}, got {system!r}")
+        raise BadInputError(f"coordinate system must be one of {COORDINATE_SYSTEMS}, got {system!r}")
     return coords, relax
 
 

@@ -17,7 +17,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from cmdp.errors import UnknownBackendError, UnsupportedProblemError
+from cmdp.errors import BadInputError, UnknownBackendError, UnsupportedProblemError
 from cmdp.solvers.reduction import Metric, ProjectionCoords, TrustRegionCoords
 
 # Backend name -> module (a trailing underscore, as in qpsolvers, so a module never shadows its package).
@@ -176,5 +176,5 @@ def solver_option(options: dict[str, object]) -> str | None:
     backend's ``options``."""
     solver = options.pop("solver", None)
     if solver is not None and not isinstance(solver, str):
-        raise ValueError(f"solver must be a solver name (a string), got {solver!r}")
+        raise BadInputError(f"solver must be a solver name (a string), got {solver!r}")
     return solver

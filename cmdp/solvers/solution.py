@@ -44,6 +44,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
+from cmdp.errors import BadInputError
 from cmdp.solvers.problems import CPOProblem, PCPOProblem
 
 CPO_CASES = ("cost-inactive", "both-active", "cost-active", "zero-gradient", "infeasible")
@@ -150,7 +151,7 @@ def cpo_kkt_residual(problem: CPOProblem, step: Step, Hx: np.ndarray) -> float:
         p = np.maximum(cost, 0.0)
         weights = step.recovery_weights
         if weights is None:
-            raise ValueError("a recovery step must carry its recovery_weights")
+            raise BadInputError("a recovery step must carry its recovery_weights")
         pull = d.B.T @ (weights**2 * p)
         grad = pull + lam * Hx
         # Scale by the size of the separate pulls: at an interior minimiser they cancel to ~0.

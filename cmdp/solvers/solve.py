@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 
+from cmdp.errors import BadInputError
 from cmdp.solvers.driver import run_cpo, run_pcpo
 from cmdp.solvers.problems import CPOProblem, PCPOProblem
 from cmdp.solvers.reduction import DEFAULT_RANK_TOL
@@ -33,7 +34,7 @@ def available_backends(problem_type: type | str | None = None) -> list[str]:
     else:
         kind = {CPOProblem: "cpo", PCPOProblem: "pcpo"}.get(problem_type, "")
     if kind not in ("cpo", "pcpo", "actions"):
-        raise ValueError(
+        raise BadInputError(
             f"problem_type must be CPOProblem, PCPOProblem, 'cpo', 'pcpo' or 'actions', got {problem_type!r}")
     return sorted(name for name, b in backends.items() if kind in b.problems)
 

@@ -79,3 +79,16 @@ def test_bad_arguments_and_non_finite_numbers_raise_the_library_errors():
     with pytest.raises(NonFiniteError, match="non-finite cost 'cost'") as info:
         step_costs({"cost": np.array([0.0, np.nan])}, np.zeros(2, dtype=bool))
     assert isinstance(info.value, FloatingPointError) and isinstance(info.value, CmdpError)
+
+
+def test_the_library_raises_no_bare_built_in_errors():
+    """A `raise ValueError(...)` (or RuntimeError / FloatingPointError) added to cmdp/ escapes `except
+    CmdpError`, which the command line and users rely on to tell the library's refusals from bugs: every raise
+    in cmdp/ goes through a class of cmdp.errors (TypeError stays for programming errors)."""
+    import re
+    from pathlib import Path
+
+    bare = re.compile(r"\braise (ValueError|RuntimeError|FloatingPointError)\(")
+    found = [f"{path}:{n}" for path in sorted(Path(cmdp.__file__).parent.rglob("*.py"))
+             for n, line in enumerate(path.read_text().splitlines(), 1) if bare.search(line)]
+    assert found == []
