@@ -46,6 +46,20 @@ def as_float64(agent: ActorCritic, batch: Batch) -> tuple[ActorCritic, Batch]:
                                       ret=batch.ret.double(), ret_c=batch.ret_c.double())
 
 
+def surrogate_at(agent: ActorCritic, batch: Batch, adv: torch.Tensor, theta: torch.Tensor) -> float:
+    """The surrogate mean(ratio adv) - mean(adv) with the actor's flat parameters set to ``theta`` (restored
+    after): the function the finite-difference checks differentiate."""
+    from cmdp.surrogates import get_flat, set_flat, surrogate, trainable
+
+    params = trainable(agent.actor)
+    saved = get_flat(params)
+    set_flat(params, theta)
+    with torch.no_grad():
+        value = float(surrogate(agent.actor, batch, adv))
+    set_flat(params, saved)
+    return value
+
+
 def perturb(agent: ActorCritic, scale: float, seed: int) -> None:
     """Move the actor's parameters randomly so the policy is not the near-uniform initial one."""
     gen = torch.Generator().manual_seed(seed)

@@ -14,22 +14,14 @@ from cmdp.surrogates import (
     get_flat,
     kl_to_old,
     set_flat,
-    surrogate,
     surrogate_values,
     trainable,
 )
+from tests.surrogates.conftest import surrogate_at
 
 BATCHES = ["tiny_batch64", "hopper_batch64"]
 
 
-def surrogate_at(agent, batch, adv, theta) -> float:
-    params = trainable(agent.actor)
-    saved = get_flat(params)
-    set_flat(params, theta)
-    with torch.no_grad():
-        value = float(surrogate(agent.actor, batch, adv))
-    set_flat(params, saved)
-    return value
 
 
 def data_for(agent, batch):

@@ -23,11 +23,10 @@ from cmdp.surrogates import (
     natural_directions,
     predict,
     set_flat,
-    surrogate,
     surrogate_values,
     trainable,
 )
-from tests.surrogates.conftest import as_float64, perturb
+from tests.surrogates.conftest import as_float64, perturb, surrogate_at
 
 KEYS = ("cost_a", "cost_b")
 DELTA, DAMPING = 0.01, 0.1
@@ -60,14 +59,6 @@ def constraints(cs):
     return [ConstraintValue(c, 0.0, 1.0, c, "test") for c in cs]
 
 
-def at(agent, batch, adv, theta):
-    params = trainable(agent.actor)
-    saved = get_flat(params)
-    set_flat(params, theta)
-    with torch.no_grad():
-        value = float(surrogate(agent.actor, batch, adv))
-    set_flat(params, saved)
-    return value
 
 
 @pytest.mark.parametrize("name", ["fork_batch", "hopper_like_batch"])
@@ -87,8 +78,8 @@ def test_each_b_row_matches_central_differences(name, request):
         for _ in range(4):
             u = gen.standard_normal(theta.numel())
             step = torch.as_tensor(eps * u)
-            fd = (at(agent, batch, batch.adv_c[:, i], theta + step)
-                  - at(agent, batch, batch.adv_c[:, i], theta - step)) / (2 * eps)
+            fd = (surrogate_at(agent, batch, batch.adv_c[:, i], theta + step)
+                  - surrogate_at(agent, batch, batch.adv_c[:, i], theta - step)) / (2 * eps)
             assert data.b[i] @ u == pytest.approx(fd, rel=1e-6, abs=1e-9 * np.linalg.norm(data.b[i]))
     assert np.linalg.norm(data.b[0] - data.b[1]) > 1e-3 * np.linalg.norm(data.b[0])
 
