@@ -13,7 +13,7 @@ import torch
 from _fixed_batches import box_batch
 
 from cmdp.algorithms import algorithm_class
-from cmdp.algorithms.base import clipped_surrogate_loss
+from cmdp.algorithms.base import ppo_clip_loss
 from cmdp.algorithms.first_order import FirstOrderConfig, MinibatchOptimizer
 from cmdp.config import TrainConfig
 from cmdp.policies import mean_kl
@@ -24,10 +24,6 @@ torch.set_num_threads(1)
 def run_cfg(**kw) -> TrainConfig:
     return TrainConfig(algo="ppo", task="TinyCMDP-v0", total_steps=kw.pop("total_steps", 960),
                        steps_per_epoch=96, seed=kw.pop("seed", 0), **kw)
-
-
-def ppo_loss(clip: float = 0.2):
-    return lambda dist, mb: clipped_surrogate_loss(dist.log_prob(mb.act), mb.logp, mb.adv, clip)
 
 
 def flat(module: torch.nn.Module) -> torch.Tensor:
@@ -45,7 +41,7 @@ def test_stacked_optimiser_equals_three_adams_with_per_network_clipping():
                            target_kl=1e9, max_grad_norm=0.05)
     reference = copy.deepcopy(agent)
     learner = MinibatchOptimizer(agent, cfg, run_cfg())
-    learner.run(batch, ppo_loss())
+    learner.run(batch, ppo_clip_loss(0.2))
 
     nets = [list(reference.actor.parameters()), list(reference.reward_critic.parameters()),
             list(reference.cost_critic.parameters())]
@@ -55,7 +51,7 @@ def test_stacked_optimiser_equals_three_adams_with_per_network_clipping():
     for _ in range(2):
         for idx in torch.randperm(len(batch), generator=gen).tensor_split(3):
             mb = batch.minibatch(idx)
-            loss = (ppo_loss()(reference.actor.distribution(mb.obs), mb)
+            loss = (ppo_clip_loss(0.2)(reference.actor.distribution(mb.obs), mb)
                     + (reference.reward_critic(mb.obs) - mb.ret).pow(2).mean()
                     + (reference.cost_critic(mb.obs) - mb.ret_c).pow(2).mean())
             for opt in opts:
@@ -75,7 +71,7 @@ def kl_after_passes(agent, batch, passes: int) -> float:
     """The batch's mean KL to pi_k after ``passes`` full passes with the KL stop disabled (on a copy)."""
     twin = copy.deepcopy(agent)
     cfg = FirstOrderConfig(actor_lr=1e-2, lr_decay=False, update_iters=passes, minibatch_size=32, target_kl=1e9)
-    MinibatchOptimizer(twin, cfg, run_cfg()).run(batch, ppo_loss())
+    MinibatchOptimizer(twin, cfg, run_cfg()).run(batch, ppo_clip_loss(0.2))
     with torch.no_grad():
         return float(mean_kl(twin.actor.distribution_from_params(batch.old_params), twin.actor.distribution(batch.obs)))
 
@@ -93,11 +89,11 @@ def test_kl_early_stop_ends_after_the_first_pass_whose_kl_exceeds_the_target():
         twin = copy.deepcopy(agent)
         cfg = FirstOrderConfig(actor_lr=1e-2, lr_decay=False, update_iters=10, minibatch_size=32,
                                target_kl=target)
-        metrics = MinibatchOptimizer(twin, cfg, run_cfg()).run(batch, ppo_loss())
+        metrics = MinibatchOptimizer(twin, cfg, run_cfg()).run(batch, ppo_clip_loss(0.2))
         assert metrics["update_passes"] == p, (p, metrics)
         assert metrics["kl"] == pytest.approx(kls[p - 1], rel=1e-4)
     cfg = FirstOrderConfig(actor_lr=1e-2, lr_decay=False, update_iters=4, minibatch_size=32, target_kl=1e9)
-    assert MinibatchOptimizer(copy.deepcopy(agent), cfg, run_cfg()).run(batch, ppo_loss())["update_passes"] == 4
+    assert MinibatchOptimizer(copy.deepcopy(agent), cfg, run_cfg()).run(batch, ppo_clip_loss(0.2))["update_passes"] == 4
 
 
 def adam_steps(learner: MinibatchOptimizer) -> int:
@@ -119,7 +115,7 @@ def test_kl_check_every_stops_inside_a_pass(every, expected):
     batch, agent = box_batch(seed=2)
     cfg = FirstOrderConfig(actor_lr=1e-2, update_iters=5, minibatch_size=16, target_kl=1e-12, kl_check_every=every)
     learner = MinibatchOptimizer(agent, cfg, run_cfg())
-    metrics = learner.run(batch, ppo_loss())
+    metrics = learner.run(batch, ppo_clip_loss(0.2))
     assert adam_steps(learner) == expected
     assert metrics["update_passes"] == 1
 
@@ -133,14 +129,14 @@ def test_actor_lr_decays_linearly_and_is_the_lr_applied():
     cfg = FirstOrderConfig(actor_lr=1e-2, critic_lr=1e-3, update_iters=1, minibatch_size=32, target_kl=1e9)
     learner = MinibatchOptimizer(agent, cfg, run_cfg(total_steps=960))  # 10 epochs of 96 steps
     for u in range(3):
-        assert learner.run(batch, ppo_loss())["actor_lr"] == pytest.approx(1e-2 * (1 - u / 10))
+        assert learner.run(batch, ppo_clip_loss(0.2))["actor_lr"] == pytest.approx(1e-2 * (1 - u / 10))
     state, before = copy.deepcopy(learner.state_dict()), copy.deepcopy(agent)
-    metrics = learner.run(batch, ppo_loss())
+    metrics = learner.run(batch, ppo_clip_loss(0.2))
     assert metrics["actor_lr"] == pytest.approx(7e-3)
     constant = dataclasses.replace(cfg, actor_lr=7e-3, lr_decay=False)
     twin_learner = MinibatchOptimizer(before, constant, run_cfg(total_steps=960))
     twin_learner.load_state_dict(state)
-    twin_learner.run(batch, ppo_loss())
+    twin_learner.run(batch, ppo_clip_loss(0.2))
     for mine, theirs in ((agent.actor, before.actor), (agent.cost_critic, before.cost_critic)):
         torch.testing.assert_close(flat(mine), flat(theirs), rtol=1e-6, atol=1e-7)
 

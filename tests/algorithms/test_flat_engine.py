@@ -14,7 +14,7 @@ import torch
 from torch import nn
 from torch.distributions import Independent, Normal, kl_divergence
 
-from cmdp.algorithms.base import clipped_surrogate_loss
+from cmdp.algorithms.base import ppo_clip_loss
 from cmdp.algorithms.first_order import FirstOrderConfig, MinibatchOptimizer
 from cmdp.algorithms.flat_engine import FlatAdam, PackedBatch
 from cmdp.batch import Batch, EpisodeStats
@@ -141,7 +141,7 @@ def test_whole_update_matches_autograd_engine(entropy, max_grad_norm, m):
         agent, opt = _engine(engine, entropy, max_grad_norm, m)
         assert (opt.fast is not None) == (engine == "flat")
         batch = _fixed_batch(agent, m=m)
-        metrics = opt.run(batch, lambda d, mb: clipped_surrogate_loss(d.log_prob(mb.act), mb.logp, mb.adv, 0.2))
+        metrics = opt.run(batch, ppo_clip_loss(0.2))
         results.append((agent.state_dict(), metrics))
     (ref, m_ref), (got, m_got) = results
     moved = max(float((ref[k] - _engine("autograd", m=m)[0].state_dict()[k]).abs().max()) for k in ref)
@@ -158,7 +158,7 @@ def test_autograd_checkpoint_resumes_in_flat_engine():
     engine's own next update."""
     agent_a, opt_a = _engine("autograd")
     batch = _fixed_batch(agent_a)
-    loss = lambda d, mb: clipped_surrogate_loss(d.log_prob(mb.act), mb.logp, mb.adv, 0.2)  # noqa: E731
+    loss = ppo_clip_loss(0.2)
     opt_a.run(batch, loss)
     agent_f, opt_f = _engine("flat")
     agent_f.load_state_dict(agent_a.state_dict())
@@ -173,7 +173,7 @@ def test_flat_checkpoint_round_trip():
     """Catches optimiser state lost in the flat engine's own state_dict (a resumed run restarting Adam)."""
     agent, opt = _engine("flat")
     batch = _fixed_batch(agent)
-    loss = lambda d, mb: clipped_surrogate_loss(d.log_prob(mb.act), mb.logp, mb.adv, 0.2)  # noqa: E731
+    loss = ppo_clip_loss(0.2)
     opt.run(batch, loss)
     agent2, opt2 = _engine("flat")
     agent2.load_state_dict(agent.state_dict())
