@@ -1,13 +1,9 @@
 """A run killed mid-way resumes from its last checkpoint; progress.csv continues with no lost or duplicated epoch."""
 
 import csv
-import os
-import signal
-import subprocess
-import sys
-import time
 
 from cmdp.cli import main
+from tests._killed_run import train_until_killed
 
 
 def epochs_in(path):
@@ -20,17 +16,8 @@ def test_killed_run_resumes_without_lost_or_duplicated_epochs(tmp_path):
     args = ["train", "--algo", "ppo_lag", "--task", "SafetyHopperVelocity-v1", "--total-steps", "8000",
             "--steps-per-epoch", "400", "--update-iters", "2", "--checkpoint-every", "2", "--out", str(out),
             "--no-tensorboard", "--no-progress-bar"]
-    proc = subprocess.Popen([sys.executable, "-m", "cmdp", *args], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, start_new_session=True)
     progress = out / "progress.csv"
-    deadline = time.time() + 120
-    while time.time() < deadline:
-        if progress.exists() and len(epochs_in(progress)) >= 5:
-            break
-        time.sleep(0.05)
-    os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait()
-    before = epochs_in(progress)
+    before = train_until_killed(args, progress)
     assert 5 <= len(before) < 20, "the run should have been killed mid-way"
 
     assert main([*args, "--resume"]) == 0

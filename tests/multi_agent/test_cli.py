@@ -7,11 +7,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-import os
-import signal
-import subprocess
-import sys
-import time
 
 import pytest
 from _ma_user_tasks import TwoAgentStub
@@ -21,6 +16,7 @@ import tasks.multi_agent as ma
 from cmdp.algorithms import MULTI_AGENT_ALGORITHMS
 from cmdp.cli import main
 from cmdp.errors import BadInputError
+from tests._killed_run import train_until_killed
 
 TASK = "Safety2x3HalfCheetahVelocity-v0"
 TINY = ["--num-envs", "2", "--total-steps", "400", "--steps-per-epoch", "200", "--hidden", "16",
@@ -107,18 +103,8 @@ def test_killed_run_resumes_without_lost_or_duplicated_epochs(tmp_path):
     args = ["train", "--algo", "mappo_lag", "--task", "SafeTwoAgentTabular-v0", "--total-steps", "8000",
             "--steps-per-epoch", "400", "--update-iters", "2", "--critic-iters", "1", "--checkpoint-every", "2",
             "--out", str(out), "--no-tensorboard", "--no-progress-bar"]
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
-    proc = subprocess.Popen([sys.executable, "-m", "cmdp", *args], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, start_new_session=True, env=env)
     progress = out / "progress.csv"
-    deadline = time.time() + 120
-    while time.time() < deadline:
-        if progress.exists() and len(rows(progress)) >= 5:
-            break
-        time.sleep(0.05)
-    os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait()
-    before = [int(r["epoch"]) for r in rows(progress)]
+    before = train_until_killed(args, progress)
     assert 5 <= len(before) < 20, "the run should have been killed mid-way"
     assert main([*args, "--resume"]) == 0
     assert [int(r["epoch"]) for r in rows(progress)] == list(range(1, 21))
