@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import torch
@@ -11,6 +11,7 @@ from torch.distributions import Distribution
 
 from cmdp.batch import Batch
 from cmdp.policies import ActorCritic
+from cmdp.policies.diag_gaussian import clipped_surrogate_head
 from cmdp.surrogates.units import ConstraintValue, constraint_value
 
 if TYPE_CHECKING:  # annotations only: cmdp.config never needs the algorithms, nor they it, to import
@@ -110,12 +111,31 @@ def clipped_surrogate_loss(logp: torch.Tensor, old_logp: torch.Tensor, adv: torc
     return -torch.min(ratio * adv, ratio.clamp(1.0 - clip, 1.0 + clip) * adv).mean()
 
 
-def ppo_clip_loss(clip: float) -> Callable[[Distribution, Batch], torch.Tensor]:
+class PPOClipLoss:
     """The actor loss ``loss(dist, mb)`` of PPO's clipped objective with clip range ``clip``, for
     ``MinibatchOptimizer.run``: :func:`clipped_surrogate_loss` of the minibatch's actions ``mb.act``, collecting
-    log-probabilities ``mb.logp`` [B] and advantages ``mb.adv`` [B] under the new distribution ``dist``."""
+    log-probabilities ``mb.logp`` [B] and advantages ``mb.adv`` [B] under the new distribution ``dist``.
 
-    def loss(dist: Distribution, mb: Batch) -> torch.Tensor:
-        return clipped_surrogate_loss(dist.log_prob(mb.act), mb.logp, mb.adv, clip)
+    It also declares the flat engine's fast path (``cmdp/algorithms/flat_engine.py``):
+    ``gaussian_head_gradient`` is the same loss of a diagonal Gaussian head with its gradient derived by hand.
+    An actor loss without that method (FOCOPS, CUP's projection, P3O, a plain function) goes through autograd.
+    """
 
-    return loss
+    def __init__(self, clip: float) -> None:
+        self.clip = float(clip)
+
+    def __call__(self, dist: Distribution, mb: Batch) -> torch.Tensor:
+        return clipped_surrogate_loss(dist.log_prob(mb.act), mb.logp, mb.adv, self.clip)
+
+    def gaussian_head_gradient(self, mean: torch.Tensor, log_std: torch.Tensor, mb: Batch,
+                               entropy_coef: float = 0.0) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(loss ``[]``, d loss / d mean ``[B, k]``, d loss / d log_std ``[k]``) of this loss, minus
+        ``entropy_coef`` times the mean entropy, for ``DiagGaussian(mean, log_std)`` (no autograd):
+        :func:`cmdp.policies.diag_gaussian.clipped_surrogate_head`."""
+        return clipped_surrogate_head(mean, log_std, mb.act, mb.logp, mb.adv, self.clip, entropy_coef)
+
+
+def ppo_clip_loss(clip: float) -> PPOClipLoss:
+    """PPO's clipped actor loss with clip range ``clip`` (a :class:`PPOClipLoss`: callable as ``loss(dist, mb)``,
+    with the flat engine's hand-derived Gaussian head)."""
+    return PPOClipLoss(clip)

@@ -31,6 +31,7 @@ from cmdp import distributed
 from cmdp.batch import Batch
 from cmdp.policies import Actor
 from cmdp.policies.flatstack import FlatStack
+from cmdp.policies.networks import GaussianActor
 from cmdp.policies.stacked import actor_distribution
 
 ActorLoss = Callable[[Distribution, Batch], torch.Tensor]
@@ -110,6 +111,12 @@ class PackedBatch:
         return dataclasses.replace(self.batch, **fields)  # type: ignore[arg-type]  # fields are the tensor ones
 
 
+def _plain_gaussian(actor: Actor) -> bool:
+    """Whether ``actor``'s loss head is ``DiagGaussian(out, actor.log_std)``: a GaussianActor whose head
+    distribution is not overridden."""
+    return isinstance(actor, GaussianActor) and type(actor).head_distribution is GaussianActor.head_distribution
+
+
 class FlatEngine:
     """The state and the minibatch step of the fast engine for ``actor`` and ``critics`` (their ``.net``
     MLPs; the reward critic first, then each cost critic), with per-network learning rates and clipping.
@@ -120,7 +127,7 @@ class FlatEngine:
 
     def __init__(self, actor: Actor, critic_nets: list[torch.nn.Sequential],
                  targets: Callable[[Batch], list[torch.Tensor]], max_grad_norm: float, entropy_coef: float,
-                 critic_l2: float = 0.0) -> None:
+                 critic_l2: float = 0.0, hand_head: bool = True) -> None:
         self.actor = actor
         self.extras = [p for name, p in actor.named_parameters() if not name.startswith("net.")]
         self.stack = FlatStack([actor.net, *critic_nets], self.extras)
@@ -130,6 +137,11 @@ class FlatEngine:
         self.actor_width = self.stack.out_dims[0]
         # d/dtheta of critic_l2 ||theta||^2 over the critics' entries (owner >= 1): 2 critic_l2 theta
         self.l2 = (2.0 * critic_l2) * (self.stack.owner >= 1).to(self.stack.flat.dtype) if critic_l2 else None
+        # The hand-derived loss head (``step``) applies to a GaussianActor whose only extra is its log-std, with a
+        # loss that declares ``gaussian_head_gradient`` (ppo_clip_loss); it reads the log-std's view in the flat
+        # buffer (what Adam moves). ``hand_head=False`` sends every loss through autograd.
+        gaussian = hand_head and _plain_gaussian(actor) and len(self.extras) == 1
+        self.log_std: torch.Tensor | None = self.stack.extra_views[0] if gaussian else None
 
     @staticmethod
     def supports(actor: Actor, critic_nets: list[torch.nn.Sequential]) -> bool:
@@ -153,15 +165,16 @@ class FlatEngine:
         """One Adam step on ``mb``; returns the (actor, critic...) losses ``[K]`` (detached)."""
         stack, grad = self.stack, self.stack.grad
         y = stack.forward(mb.obs, keep=True)  # [K, B, out]
-        head = y[0, :, : self.actor_width].detach().requires_grad_()
-        dist = self.actor.head_distribution(head)
-        loss_pi = actor_loss(dist, mb)
-        if self.entropy_coef:
-            loss_pi = loss_pi - self.entropy_coef * dist.entropy().mean()
-        grads = torch.autograd.grad(loss_pi, [head, *self.extras], allow_unused=True)
+        dy = torch.zeros_like(y)
+        hand = getattr(actor_loss, "gaussian_head_gradient", None) if self.log_std is not None else None
+        if hand is not None:  # the hand-derived head (PPO's clip): no graph, no Distribution
+            with torch.no_grad():
+                loss_pi, d_mean, d_log_std = hand(y[0, :, : self.actor_width], self.log_std, mb, self.entropy_coef)
+                dy[0, :, : self.actor_width] = d_mean
+                stack.extra_grads[0].copy_(d_log_std)
+        else:
+            loss_pi = self._autograd_head(y, dy, mb, actor_loss)
         with torch.no_grad():
-            dy = torch.zeros_like(y)
-            dy[0, :, : self.actor_width] = grads[0]
             parts = [loss_pi.detach().view(1)]
             for k, target in enumerate(self.targets(mb), start=1):  # [B] or, m value heads, [B, m]
                 value = y[k, :, 0] if target.dim() == 1 else y[k, :, : target.shape[1]]
@@ -171,11 +184,6 @@ class FlatEngine:
                     (diff * (2.0 / diff.numel())).view(diff.shape[0], -1)
             losses = torch.cat(parts)
             stack.backward(dy)
-            for g, out in zip(grads[1:], stack.extra_grads, strict=True):
-                if g is None:
-                    out.zero_()
-                else:
-                    out.copy_(g)
             if self.l2 is not None:
                 grad.addcmul_(self.l2, stack.flat)
             if distributed.active():
@@ -186,6 +194,25 @@ class FlatEngine:
             self.adam.step(grad, self.lr)
             stack.sync_extras()
         return losses
+
+    def _autograd_head(self, y: torch.Tensor, dy: torch.Tensor, mb: Batch, actor_loss: ActorLoss) -> torch.Tensor:
+        """Any actor loss, under autograd from a leaf on the actor's rows of ``y [K, B, out]``: writes
+        d loss / d rows into ``dy`` and the extras' gradients into the flat gradient buffer; returns the loss
+        (with the entropy bonus)."""
+        head = y[0, :, : self.actor_width].detach().requires_grad_()
+        dist = self.actor.head_distribution(head)
+        loss_pi = actor_loss(dist, mb)
+        if self.entropy_coef:
+            loss_pi = loss_pi - self.entropy_coef * dist.entropy().mean()
+        grads = torch.autograd.grad(loss_pi, [head, *self.extras], allow_unused=True)
+        with torch.no_grad():
+            dy[0, :, : self.actor_width] = grads[0]
+            for g, out in zip(grads[1:], self.stack.extra_grads, strict=True):
+                if g is None:
+                    out.zero_()
+                else:
+                    out.copy_(g)
+        return loss_pi
 
     def state_dict(self) -> dict[str, Any]:
         return {"engine": "flat", "adam": self.adam.state_dict()}
