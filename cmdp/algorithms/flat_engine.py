@@ -139,8 +139,9 @@ class FlatEngine:
         self.l2 = (2.0 * critic_l2) * (self.stack.owner >= 1).to(self.stack.flat.dtype) if critic_l2 else None
         # The hand-derived loss head (``step``) applies to a GaussianActor whose only extra is its log-std, with a
         # loss that declares ``gaussian_head_gradient`` (ppo_clip_loss); it reads the log-std's view in the flat
-        # buffer (what Adam moves). ``hand_head=False`` sends every loss through autograd.
-        gaussian = hand_head and _plain_gaussian(actor) and len(self.extras) == 1
+        # buffer (what Adam moves). ``hand_head = False`` sends every loss through autograd.
+        self.hand_head = hand_head
+        gaussian = _plain_gaussian(actor) and len(self.extras) == 1
         self.log_std: torch.Tensor | None = self.stack.extra_views[0] if gaussian else None
 
     @staticmethod
@@ -166,7 +167,8 @@ class FlatEngine:
         stack, grad = self.stack, self.stack.grad
         y = stack.forward(mb.obs, keep=True)  # [K, B, out]
         dy = torch.zeros_like(y)
-        hand = getattr(actor_loss, "gaussian_head_gradient", None) if self.log_std is not None else None
+        hand = getattr(actor_loss, "gaussian_head_gradient", None) \
+            if self.hand_head and self.log_std is not None else None
         if hand is not None:  # the hand-derived head (PPO's clip): no graph, no Distribution
             with torch.no_grad():
                 loss_pi, d_mean, d_log_std = hand(y[0, :, : self.actor_width], self.log_std, mb, self.entropy_coef)
