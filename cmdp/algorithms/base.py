@@ -127,12 +127,15 @@ class PPOClipLoss:
     def __call__(self, dist: Distribution, mb: Batch) -> torch.Tensor:
         return clipped_surrogate_loss(dist.log_prob(mb.act), mb.logp, mb.adv, self.clip)
 
-    def gaussian_head_gradient(self, mean: torch.Tensor, log_std: torch.Tensor, mb: Batch,
-                               entropy_coef: float = 0.0) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def gaussian_head_gradient(self, mean: torch.Tensor, log_std: torch.Tensor, mb: Batch, entropy_coef: float = 0.0,
+                               out_mean: torch.Tensor | None = None, out_log_std: torch.Tensor | None = None
+                               ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(loss ``[]``, d loss / d mean ``[B, k]``, d loss / d log_std ``[k]``) of this loss, minus
-        ``entropy_coef`` times the mean entropy, for ``DiagGaussian(mean, log_std)`` (no autograd):
+        ``entropy_coef`` times the mean entropy, for ``DiagGaussian(mean, log_std)`` (no autograd; the gradients
+        written into ``out_mean`` / ``out_log_std`` where given):
         :func:`cmdp.policies.diag_gaussian.clipped_surrogate_head`."""
-        return clipped_surrogate_head(mean, log_std, mb.act, mb.logp, mb.adv, self.clip, entropy_coef)
+        return clipped_surrogate_head(mean, log_std, mb.act, mb.logp, mb.adv, self.clip, entropy_coef,
+                                      out_mean, out_log_std)
 
 
 def ppo_clip_loss(clip: float) -> PPOClipLoss:

@@ -171,20 +171,25 @@ class FlatEngine:
             if self.hand_head and self.log_std is not None else None
         if hand is not None:  # the hand-derived head (PPO's clip): no graph, no Distribution
             with torch.no_grad():
-                loss_pi, d_mean, d_log_std = hand(y[0, :, : self.actor_width], self.log_std, mb, self.entropy_coef)
-                dy[0, :, : self.actor_width] = d_mean
-                stack.extra_grads[0].copy_(d_log_std)
+                loss_pi = hand(y[0, :, : self.actor_width], self.log_std, mb, self.entropy_coef,
+                               dy[0, :, : self.actor_width], stack.extra_grads[0])[0]
         else:
             loss_pi = self._autograd_head(y, dy, mb, actor_loss)
         with torch.no_grad():
-            parts = [loss_pi.detach().view(1)]
-            for k, target in enumerate(self.targets(mb), start=1):  # [B] or, m value heads, [B, m]
-                value = y[k, :, 0] if target.dim() == 1 else y[k, :, : target.shape[1]]
-                diff = value - target
-                parts.append(diff.square().mean().view(1))
-                dy[k, :, : (1 if target.dim() == 1 else target.shape[1])] = \
-                    (diff * (2.0 / diff.numel())).view(diff.shape[0], -1)
-            losses = torch.cat(parts)
+            targets = self.targets(mb)  # [B] or, m value heads, [B, m]
+            if all(t.dim() == 1 for t in targets):  # one value head each: every critic in one op per stage
+                diff = y[1:, :, 0] - torch.stack(targets)  # [K - 1, B]
+                torch.mul(diff, 2.0 / diff.shape[1], out=dy[1:, :, 0])
+                losses = torch.cat([loss_pi.detach().view(1), diff.square().mean(1)])
+            else:
+                parts = [loss_pi.detach().view(1)]
+                for k, target in enumerate(targets, start=1):
+                    value = y[k, :, 0] if target.dim() == 1 else y[k, :, : target.shape[1]]
+                    diff = value - target
+                    parts.append(diff.square().mean().view(1))
+                    dy[k, :, : (1 if target.dim() == 1 else target.shape[1])] = \
+                        (diff * (2.0 / diff.numel())).view(diff.shape[0], -1)
+                losses = torch.cat(parts)
             stack.backward(dy)
             if self.l2 is not None:
                 grad.addcmul_(self.l2, stack.flat)
@@ -192,7 +197,8 @@ class FlatEngine:
                 grad.copy_(distributed.weighted_mean(grad, weight))
             norms = stack.network_sq_norms().sqrt_()
             scale = (self.max_grad_norm / (norms + 1e-6)).clamp_(max=1.0)
-            grad.mul_(stack.per_entry(scale))
+            if not bool((scale == 1.0).all()):  # a factor of exactly 1 changes nothing: only a clipped step pays
+                grad.mul_(stack.per_entry(scale))
             self.adam.step(grad, self.lr)
             stack.sync_extras()
         return losses

@@ -93,8 +93,9 @@ def _kl_independent_diag(p: Independent, q: DiagGaussian) -> torch.Tensor:
 
 
 def clipped_surrogate_head(mean: torch.Tensor, log_std: torch.Tensor, act: torch.Tensor, old_logp: torch.Tensor,
-                           adv: torch.Tensor, clip: float,
-                           entropy_coef: float = 0.0) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+                           adv: torch.Tensor, clip: float, entropy_coef: float = 0.0,
+                           out_mean: torch.Tensor | None = None,
+                           out_log_std: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """PPO's clipped loss of ``DiagGaussian(mean, log_std)`` and its gradient, derived by hand (no autograd, no
     Distribution object): the fast loss head of the flat engine (``cmdp/algorithms/flat_engine.py``).
 
@@ -102,34 +103,36 @@ def clipped_surrogate_head(mean: torch.Tensor, log_std: torch.Tensor, act: torch
     ``adv [B]``. With ``z = (a - mu) e^{-s}``, ``log p = -|z|^2 / 2 - sum s - (k / 2) log 2 pi`` and
     ``r = exp(log p - old_logp)``, the loss is
 
-        L = -mean_i min(r_i A_i, clip(r_i, 1 - e, 1 + e) A_i) - entropy_coef * (sum s + (k / 2)(1 + log 2 pi)),
+        L = -mean_i min(r_i A_i, clip(r_i, 1 - e, 1 + e) A_i) - entropy_coef * (sum s + (k / 2)(1 + log 2 pi))
 
     (the entropy bonus: the entropy is the same for every state). Returns ``(L [], dL/d mean [B, k],
-    dL/d log_std [k])``. With ``g_i = dL/d log p_i``: ``dL/d mu_i = g_i z_i e^{-s}`` and ``dL/d s = sum_i g_i
-    (z_i^2 - 1) - entropy_coef``.
+    dL/d log_std [k])``, the two gradients written into ``out_mean`` / ``out_log_std`` where given. With
+    ``g_i = dL/d log p_i``: ``dL/d mu_i = g_i z_i e^{-s}`` and ``dL/d s = sum_i g_i (z_i^2 - 1) - entropy_coef``.
 
     ``g_i = -c_i r_i A_i / B`` where ``c_i`` is the subgradient autograd takes of the min and the clamp
     (``torch.min`` of two equal values sends half the gradient to each; ``clamp`` passes the gradient where
     ``1 - e <= r <= 1 + e``, the bounds included): 1 where the unclipped term is the strictly smaller one or ``r``
     lies in the clip range (both terms are then the same number), 0 where the clipped term is strictly smaller,
     1/2 where the two are equal with ``r`` outside the range (``A = 0``, or ``r A`` and ``clip(r) A`` rounding
-    to the same float). That is ``c = (1 - sign(u - v) + [r = clip(r)]) / 2`` with ``u = r A``,
+    to the same float). That is ``c = (1 + sign(v - u) + [r = clip(r)]) / 2`` with ``u = r A``,
     ``v = clip(r) A``, so the gradient equals autograd's through ``clipped_surrogate_loss`` sample by sample.
+    The ratio is rounded as ``DiagGaussian.log_prob`` and ``clipped_surrogate_loss`` round it, so a sample
+    lands on the same side of a bound in both.
     """
     k, n = mean.shape[-1], mean.shape[0]
     s_sum = log_std.sum()
     inv_std = log_std.neg().exp_()                        # e^{-s}                      [k]
     z = (act - mean).mul_(inv_std)                        # (a - mu) e^{-s}             [B, k]
     zz = z * z
-    # log r = (-|z|^2 / 2 - (sum s + (k / 2) log 2 pi)) - old_logp, rounded as DiagGaussian.log_prob is
+    # log r = (-|z|^2 / 2 - (sum s + (k / 2) log 2 pi)) - old_logp
     ratio = zz.sum(-1).mul_(-0.5).sub_(s_sum + k * _HALF_LOG_2PI).sub_(old_logp).exp_()   # [B]
     clipped = ratio.clamp(1.0 - clip, 1.0 + clip)
-    u, v = ratio * adv, clipped * adv
+    inside = ratio == clipped                             # 1 - e <= r <= 1 + e
+    u, v = ratio.mul_(adv), clipped.mul_(adv)             # r A, clip(r) A
     loss = torch.minimum(u, v).mean().neg_()
-    coef = torch.sign(u - v).neg_().add_(ratio == clipped).add_(1.0)   # 2 c: 2, 0 or 1
-    g = coef.mul_(u).mul_(-0.5 / n)                       # dL/d log p                  [B]
-    grad_log_std = torch.mv(zz.sub_(1.0).T, g)            # sum_i g_i (z_i^2 - 1)       [k]
-    grad_mean = z.mul_(g.unsqueeze(-1)).mul_(inv_std)     # g_i z_i e^{-s}              [B, k]
+    g = v.sub_(u).sign_().add_(inside).add_(1.0).mul_(u).mul_(-0.5 / n)   # 2 c, then dL/d log p = -c u / B  [B]
+    grad_log_std = torch.mv(zz.sub_(1.0).t(), g, out=out_log_std)        # sum_i g_i (z_i^2 - 1)        [k]
+    grad_mean = torch.mul(z.mul_(inv_std), g.unsqueeze(-1), out=out_mean)  # g_i z_i e^{-s}            [B, k]
     if entropy_coef:
         loss = loss - entropy_coef * (s_sum + k * (0.5 + _HALF_LOG_2PI))
         grad_log_std.sub_(entropy_coef)
