@@ -4,9 +4,10 @@ Per minibatch step (the same mathematics as the autograd engine in ``first_order
 
 1. the trunk of the actor and the ``K - 1`` critics (reward critic, then ``m >= 1`` cost critics) runs
    forward without autograd (:class:`~cmdp.policies.flatstack.FlatStack`);
-2. the actor's loss head runs under autograd from a leaf on the actor's output rows (so every algorithm's
-   ``actor_loss(dist, mb)`` works unchanged: PPO's clip, FOCOPS, CUP, P3O ...), and the critics' squared
-   errors are differentiated by hand: d/dv mean((v - t)^2) = 2 (v - t) / B;
+2. the actor's loss head: a loss that declares ``gaussian_head_gradient`` (``ppo_clip_loss``) on a Gaussian
+   actor by hand (``clipped_surrogate_head``, no graph); any other loss under autograd from a leaf on the
+   actor's output rows (so every algorithm's ``actor_loss(dist, mb)`` works unchanged: FOCOPS, CUP, P3O ...);
+   the critics' squared errors are differentiated by hand: d/dv mean((v - t)^2) = 2 (v - t) / B;
 3. ``FlatStack.backward`` writes the trunk's gradient into the flat gradient buffer;
 4. under torch.distributed, one all-reduce of that buffer;
 5. per-network clipping to ``max_grad_norm`` (one ``index_add`` of squared entries by network, one gather);
