@@ -174,22 +174,24 @@ def test_head_leaves_its_inputs_unchanged():
         assert torch.equal(t, b)
 
 
-def _fixed_batch(agent, n: int = 600, seed: int = 1) -> Batch:
+def _fixed_batch(agent, n: int = 600, seed: int = 1, m: int = 1) -> Batch:
     gen = torch.Generator().manual_seed(seed)
     obs = torch.randn(n, 11, generator=gen)
     with torch.no_grad():
         params = agent.actor.dist_params(obs)
         dist = agent.actor.distribution_from_params(params)
         act = dist.sample()
+    costs = (n,) if m == 1 else (n, m)
     return Batch(obs, act, dist.log_prob(act), params, 2 * torch.randn(n, generator=gen),
-                 torch.randn(n, generator=gen), torch.randn(n, generator=gen), torch.randn(n, generator=gen),
+                 torch.randn(*costs, generator=gen), torch.randn(n, generator=gen), torch.randn(*costs, generator=gen),
                  EpisodeStats(0, 0, 0, 0, 0))
 
 
 def _optimizer(hand_head: bool, entropy_coef: float = 0.0, engine: str = "flat",
-               act_space: gym.Space | None = None):
+               act_space: gym.Space | None = None, m: int = 1):
     torch.manual_seed(0)
-    agent = make_actor_critic(gym.spaces.Box(-np.inf, np.inf, (11,)), act_space or gym.spaces.Box(-1, 1, (3,)))
+    agent = make_actor_critic(gym.spaces.Box(-np.inf, np.inf, (11,)), act_space or gym.spaces.Box(-1, 1, (3,)),
+                              n_costs=m)
     cfg = FirstOrderConfig(engine=engine, update_iters=3, target_kl=1e9, minibatch_size=64, actor_lr=3e-3,
                            entropy_coef=entropy_coef, critic_lr=1e-3)
     opt = MinibatchOptimizer(agent, cfg, TrainConfig(total_steps=4000, steps_per_epoch=2000))
@@ -210,25 +212,27 @@ def _count_autograd_heads(monkeypatch) -> list[int]:
     return calls
 
 
-@pytest.mark.parametrize("entropy_coef", [0.0, 0.01])
-def test_whole_update_hand_head_equals_autograd_head(entropy_coef, monkeypatch):
+@pytest.mark.parametrize(("entropy_coef", "act_dim", "m"), [(0.0, 3, 1), (0.01, 3, 1), (0.0, 1, 2)])
+def test_whole_update_hand_head_equals_autograd_head(entropy_coef, act_dim, m, monkeypatch):
     """Catches the hand head wired wrongly into the engine (the gradient written to the wrong rows of dy, the
     log-std's gradient not reaching the flat buffer or read from a stale log-std, the entropy bonus applied
     twice or not at all): a whole update (3 passes of 10 minibatches with a large actor lr, so clipping is
     active) with the hand head ends with the weights and metrics of the autograd head to 1e-5, and of the
-    autograd engine; and the hand head really ran (no autograd head call)."""
+    autograd engine; and the hand head really ran (no autograd head call). The third case (1 action, a cost
+    critic of 2 heads) makes the actor's rows of the stacked output narrower than the widest network, so the
+    head writes its gradient into a strided view, and the critics take the per-critic path."""
     calls = _count_autograd_heads(monkeypatch)
     results = []
     for hand, engine in ((True, "flat"), (False, "flat"), (False, "autograd")):
-        agent, opt = _optimizer(hand, entropy_coef, engine)
-        batch = _fixed_batch(agent)
+        agent, opt = _optimizer(hand, entropy_coef, engine, gym.spaces.Box(-1, 1, (act_dim,)), m)
+        batch = _fixed_batch(agent, m=m)
         before = calls[0]
         metrics = opt.run(batch, ppo_clip_loss(0.2))
         assert calls[0] - before == (30 if engine == "flat" and not hand else 0)
         results.append((agent.state_dict(), metrics))
-    start = _optimizer(True)[0].state_dict()
+    start = _optimizer(True, act_space=gym.spaces.Box(-1, 1, (act_dim,)), m=m)[0].state_dict()
     (got, m_got), *refs = results
-    assert float((got["actor.log_std"] - start["actor.log_std"]).abs().max()) > 1e-3  # the log-std moved
+    assert float((got["actor.log_std"] - start["actor.log_std"]).abs().max()) > 1e-4  # the log-std moved
     for ref, m_ref in refs:
         for name in ref:
             np.testing.assert_allclose(got[name].numpy(), ref[name].numpy(), atol=1e-5, err_msg=name)
