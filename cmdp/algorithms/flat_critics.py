@@ -1,14 +1,13 @@
-"""The second-order methods' critic fitting on the flat engine's parts (not yet wired in: see below).
+"""The second-order methods' critic fitting on the flat engine's parts (``--engine flat``, the default).
 
 ``FlatCriticFitter`` does what ``second_order.CriticFitter`` does (``critic_iters`` passes of minibatch Adam on
 both critics' squared errors, plus ``critic_l2`` ||theta||^2 when set, one gradient all-reduce per minibatch
 under ``--dist-update allreduce``), with the two critics in one ``FlatStack`` (hand-derived forward and
 backward, cmdp/policies/flatstack.py) and one ``FlatAdam`` step over the flat buffer instead of autograd and
 torch.optim.Adam. The same minibatches are drawn (the same generator, ``randperm(n).tensor_split``); the
-arithmetic differs by float32 rounding (the test bounds it). CriticFitter is 2.3-2.5 s of CPO's ~3.1-3.6 s
-update per 20000-step Hopper epoch (docs/speed.md). To use it, ``second_order.py`` builds
-``FlatCriticFitter(agent, config, generator)`` where ``FlatCriticFitter.supports(agent)`` (checkpoints then
-hold ``state_dict()``'s flat Adam moments instead of torch.optim.Adam's).
+arithmetic differs by float32 rounding (the test bounds it). ``second_order.make_critic_fitter`` builds it
+under ``--engine flat`` where ``FlatCriticFitter.supports(agent)``; checkpoints then hold its flat Adam moments
+(marked ``engine: flat``) instead of torch.optim.Adam's, and ``load_state_dict`` reads both.
 """
 
 from __future__ import annotations
@@ -20,7 +19,8 @@ import torch
 from cmdp import distributed
 from cmdp.algorithms.flat_engine import FlatAdam
 from cmdp.batch import Batch
-from cmdp.policies import ActorCritic
+from cmdp.errors import BadInputError
+from cmdp.policies import ActorCritic, Critic
 from cmdp.policies.flatstack import FlatStack
 
 
@@ -37,8 +37,10 @@ class FlatCriticFitter:
 
     @staticmethod
     def supports(agent: ActorCritic) -> bool:
-        """Whether both critics fit one ``FlatStack`` (Linear layers, one activation, equal hidden sizes)."""
-        return FlatStack.supports([agent.reward_critic.net, agent.cost_critic.net])
+        """Whether both critics are plain ``Critic`` modules (their function is their ``.net``, no parameters
+        outside it) whose MLPs fit one ``FlatStack`` (Linear layers, one activation, equal hidden sizes)."""
+        critics = (agent.reward_critic, agent.cost_critic)
+        return all(type(c) is Critic for c in critics) and FlatStack.supports([c.net for c in critics])
 
     def fit(self, batch: Batch) -> dict[str, float]:
         cfg, stack, n = self.config, self.stack, len(batch)
@@ -74,4 +76,44 @@ class FlatCriticFitter:
         return {"engine": "flat", "adam": self.adam.state_dict()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.adam.load_state_dict(state["adam"])
+        """Its own state, or torch.optim.Adam's over ``reward_critic.parameters()`` then
+        ``cost_critic.parameters()`` (what ``CriticFitter`` saves: every cmdp before this fitter)."""
+        if state.get("engine") == "flat":
+            self.adam.load_state_dict(state["adam"])
+        else:
+            self.load_torch_adam(state)
+
+    def load_torch_adam(self, saved: dict[str, Any]) -> None:
+        """Convert torch.optim.Adam's per-parameter moments and step count into the flat layout."""
+        order = [i for group in saved["param_groups"] for i in group["params"]]
+        states = saved["state"]
+        modules = [self.agent.reward_critic.net, self.agent.cost_critic.net]
+        n_params = sum(len(list(m.parameters())) for m in modules)
+        if len(order) != n_params:
+            raise BadInputError(f"the checkpoint's critic optimiser holds {len(order)} parameters, the critics "
+                                f"{n_params}: it was saved for other networks")
+        if not states:  # saved before its first step: fresh moments
+            self.adam.exp_avg.zero_()
+            self.adam.exp_avg_sq.zero_()
+            self.adam.steps = 0
+            return
+        per_param = [states[i] for i in order]
+        self.adam.exp_avg.copy_(self._flat_of([s["exp_avg"] for s in per_param]))
+        self.adam.exp_avg_sq.copy_(self._flat_of([s["exp_avg_sq"] for s in per_param]))
+        self.adam.steps = int(float(per_param[0]["step"]))
+
+    def _flat_of(self, tensors: list[torch.Tensor]) -> torch.Tensor:
+        """One value per critic parameter (shaped as the parameter: a Linear's weight ``[out, in]``, its bias
+        ``[out]``; the reward critic's layers, then the cost critic's) laid out as ``stack.flat`` ``[P]``: the
+        StackedMLP layout ``from_stacked`` reads (weights ``[K, in, out]``, biases ``[K, 1, out]``, the last layer
+        zero-padded to the widest output)."""
+        stack = self.stack
+        depth, k_nets, width = len(stack.w), stack.K, stack.sizes
+        weights = [torch.zeros(k_nets, width[layer], width[layer + 1]) for layer in range(depth)]
+        biases = [torch.zeros(k_nets, 1, width[layer + 1]) for layer in range(depth)]
+        it = iter(tensors)
+        for k, layers in enumerate(stack.layers):
+            for layer, lin in enumerate(layers):
+                weights[layer][k, :, : lin.out_features] = next(it).T
+                biases[layer][k, 0, : lin.out_features] = next(it)
+        return stack.from_stacked(weights, biases, [])

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from cmdp.algorithms.second_order import SecondOrderConfig
+from cmdp.algorithms.second_order import TrustRegionConfig
 from cmdp.algorithms.subproblem import ProposedStep
 from cmdp.algorithms.trpo import trpo_proposal
 from cmdp.multi_agent.trust_region import SequentialTrustRegion
@@ -17,7 +17,7 @@ from cmdp.surrogates import NaturalDirections, SurrogateData
 
 
 @dataclass
-class HATRPOConfig(SecondOrderConfig):
+class HATRPOConfig(TrustRegionConfig):
     pass
 
 

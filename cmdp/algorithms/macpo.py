@@ -14,7 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from cmdp.algorithms.cpo import cpo_proposal
-from cmdp.algorithms.second_order import SecondOrderConfig
+from cmdp.algorithms.second_order import TrustRegionConfig
 from cmdp.algorithms.subproblem import ProposedStep, check_backends
 from cmdp.config import TrainConfig, setting
 from cmdp.multi_agent.policy import MultiAgentPolicy
@@ -23,7 +23,7 @@ from cmdp.surrogates import NaturalDirections, SurrogateData
 
 
 @dataclass
-class MACPOConfig(SecondOrderConfig):
+class MACPOConfig(TrustRegionConfig):
     sequential_budget: bool = setting(True, "agent k's c counts the cost-surrogate change the agents before it "
                                       "made (False: every agent gets the team's c, as SafePO)")
 

@@ -9,6 +9,11 @@ One update of a second-order method (each algorithm module fills in the middle, 
       -> backtracking line search on the measured surrogates and KL (revert when no trial passes)
       -> critics fitted by minibatch Adam -> metrics (predicted against actual, timings)
 
+The critics are fitted by ``FlatCriticFitter`` (cmdp/algorithms/flat_critics.py: both critics in one flat
+buffer, a hand-derived MLP forward and backward, one Adam step; ``--engine flat``, the default, where the
+critics fit a ``FlatStack``) or by ``CriticFitter`` below (autograd and torch.optim.Adam: ``--engine
+autograd``, the arithmetic of every cmdp before the flat fitter, and any critic the stack cannot hold).
+
 Metrics of every update (the same keys for all four algorithms and every epoch): the bookkeeping columns of
 :class:`cmdp.surrogates.UpdateRecord`, the constraint (``c`` per step, ``cost_gap`` J_c - d, ``cost_horizon``
 T, ``c_units``), the span scalars ``q`` = g'H^-1 g, ``r`` = g'H^-1 b, ``s`` = b'H^-1 b (NaN when H^-1 b is not
@@ -28,11 +33,13 @@ import torch
 
 from cmdp import distributed
 from cmdp.algorithms.base import Algorithm, constraint_values
+from cmdp.algorithms.first_order import ENGINES
+from cmdp.algorithms.flat_critics import FlatCriticFitter
 from cmdp.algorithms.line_search import line_search
 from cmdp.algorithms.subproblem import ProposedStep, SolveOutcome, check_backends, several_constraint_backends
 from cmdp.batch import Batch
 from cmdp.config import TrainConfig, check_positive, setting
-from cmdp.errors import BadInputError
+from cmdp.errors import BadInputError, choice_error
 from cmdp.policies import ActorCritic
 from cmdp.surrogates import (
     NO_PREDICTION,
@@ -52,8 +59,9 @@ NAN = math.nan
 
 
 @dataclass
-class SecondOrderConfig:
-    """The usual second-order settings (SafePO / OmniSafe defaults)."""
+class TrustRegionConfig:
+    """The usual second-order settings (SafePO / OmniSafe defaults), shared by the single-agent methods and the
+    multi-agent trust-region ones (HATRPO, MACPO: their critics are fitted per agent, cmdp/multi_agent)."""
 
     target_kl: float = setting(0.01, "delta: the trust region 1/2 x'Hx <= delta, and the line search's KL bound")
     cg_iters: int = setting(15, "conjugate-gradient iterations for H^-1 g and H^-1 b")
@@ -81,11 +89,27 @@ class SecondOrderConfig:
                                 "valid: a number in (0, 1)")
 
 
+@dataclass
+class SecondOrderConfig(TrustRegionConfig):
+    """The single-agent second-order settings (TRPO, TRPO-L, CPO, PCPO): the shared ones and the critics'
+    fitting engine."""
+
+    engine: str = setting("flat", "critic-fitting engine: flat (one flat buffer, hand-derived MLP trunk, one Adam "
+                          "step; docs/speed.md) or autograd (torch.optim.Adam through autograd, the arithmetic "
+                          "before it)", choices=ENGINES)
+
+    def validate(self) -> None:
+        super().validate()
+        if self.engine not in ENGINES:
+            raise choice_error("engine", self.engine, ENGINES)
+
+
 class CriticFitter:
     """Minibatch Adam on the squared errors of both critics (one optimiser; Adam is per-parameter), plus
-    ``critic_l2`` ||theta||^2 over both critics' parameters when set (the logged losses exclude it)."""
+    ``critic_l2`` ||theta||^2 over both critics' parameters when set (the logged losses exclude it): the
+    autograd engine (``--engine autograd``)."""
 
-    def __init__(self, agent: ActorCritic, config: SecondOrderConfig, generator: torch.Generator) -> None:
+    def __init__(self, agent: ActorCritic, config: TrustRegionConfig, generator: torch.Generator) -> None:
         self.agent, self.config, self.generator = agent, config, generator
         self.params = list(agent.reward_critic.parameters()) + list(agent.cost_critic.parameters())
         self.optimizer = torch.optim.Adam(self.params, lr=config.critic_lr, foreach=True)
@@ -109,6 +133,25 @@ class CriticFitter:
         loss_v, loss_vc = (totals / n).tolist()
         return {"loss_v": loss_v, "loss_vc": loss_vc}
 
+    def state_dict(self) -> dict[str, Any]:
+        return self.optimizer.state_dict()
+
+    def load_state_dict(self, saved: dict[str, Any]) -> None:
+        """torch.optim.Adam's state; a flat fitter's checkpoint is refused (its moments are in another layout)."""
+        if saved.get("engine") == "flat":
+            raise BadInputError("bad value for engine: 'autograd'; this checkpoint's critic optimiser state was "
+                                "saved by the flat engine: resume with --engine flat")
+        self.optimizer.load_state_dict(saved)
+
+
+def make_critic_fitter(agent: ActorCritic, config: SecondOrderConfig,
+                       generator: torch.Generator) -> CriticFitter | FlatCriticFitter:
+    """The flat fitter under ``--engine flat`` where both critics fit a ``FlatStack``; ``CriticFitter``
+    otherwise (``--engine autograd``, or critics of other modules)."""
+    if config.engine == "flat" and FlatCriticFitter.supports(agent):
+        return FlatCriticFitter(agent, config, generator)
+    return CriticFitter(agent, config, generator)
+
 
 def per_constraint_columns(train: TrainConfig, record: UpdateRecord) -> dict[str, float]:
     """Predicted and measured cost-surrogate changes per constraint: ``surr_cost_pred_<key>`` b_i.x,
@@ -124,7 +167,7 @@ def per_constraint_columns(train: TrainConfig, record: UpdateRecord) -> dict[str
 
 
 def apply_proposal(agent: ActorCritic, batch: Batch, data: SurrogateData, proposal: ProposedStep,
-                   config: SecondOrderConfig, adv: torch.Tensor | None = None) -> tuple[UpdateRecord, float]:
+                   config: TrustRegionConfig, adv: torch.Tensor | None = None) -> tuple[UpdateRecord, float]:
     """Line-search ``proposal`` on ``batch`` (``config``'s backtracking; the policy stays where it is when there
     is no step) and record what happened: the update's bookkeeping columns and the line search's seconds.
     ``data`` are the surrogates the step was computed from, ``adv`` the reward advantage they used."""
@@ -156,7 +199,7 @@ class SecondOrderAlgorithm(Algorithm):
     def __init__(self, agent: ActorCritic, config: SecondOrderConfig, train: TrainConfig) -> None:
         super().__init__(agent, config, train)
         self.generator = torch.Generator().manual_seed(train.seed + 7919 * distributed.rank())
-        self.critics = CriticFitter(agent, config, self.generator)
+        self.critics = make_critic_fitter(agent, config, self.generator)
         self._said_units = False
 
     def objective_advantage(self, batch: Batch) -> torch.Tensor:
@@ -192,11 +235,14 @@ class SecondOrderAlgorithm(Algorithm):
                 "time_critic": time.perf_counter() - start}
 
     def state_dict(self) -> dict[str, Any]:
-        return {"critic_optimizer": self.critics.optimizer.state_dict(),
-                "generator": self.generator.get_state()}
+        """The critic optimiser's state (torch.optim.Adam's, or the flat fitter's, marked ``engine: flat``)
+        and the generator's."""
+        return {"critic_optimizer": self.critics.state_dict(), "generator": self.generator.get_state()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.critics.optimizer.load_state_dict(state["critic_optimizer"])
+        """Either fitter's state: the flat fitter also reads torch.optim.Adam's (checkpoints of the autograd
+        engine and of every cmdp before the flat fitter); the autograd one refuses the flat fitter's."""
+        self.critics.load_state_dict(state["critic_optimizer"])
         self.generator.set_state(state["generator"])
 
 
