@@ -1,6 +1,7 @@
 """Whole-loop speed of CPO: cmdp beside OmniSafe 0.5.0's CPO at its defaults, same task and budget, same machine.
 
     .venv/bin/python benchmarks/bench_cpo.py [--epochs 2] [--steps-per-epoch 20000] [--task SafetyHopperVelocity-v1]
+        [--engines flat,autograd] [--no-baseline]
 
 Budget and sampling as ``bench_ppo_lag.py``: 2 epochs of 20000 steps, 2 envs, one torch thread, seed 0. The
 update is each library's CPO at its defaults, which agree: 15 conjugate-gradient iterations, damping 0.1,
@@ -11,6 +12,7 @@ CMDP_BASELINE_PYTHON (default .baseline310/bin/python, built by benchmarks/make_
 the baseline is skipped. Prints per-epoch rollout and update seconds, whole-loop steps/s (steps over rollout +
 update), the process wall clock (start-up included) and the ratios. cmdp's update is split further into
 critic fitting, surrogate build, conjugate gradient, solve and line search (its ``time_*`` columns).
+``--engines`` times cmdp once per critic-fitting engine (flat, the default; autograd, the fitter before it).
 """
 
 from __future__ import annotations
@@ -30,8 +32,9 @@ HERE = Path(__file__).resolve().parent
 BASELINE = os.environ.get("CMDP_BASELINE_PYTHON", str(HERE.parent / ".baseline310" / "bin" / "python"))
 
 
-def ours(task: str, epochs: int, steps_per_epoch: int, seed: int) -> dict[str, Any]:
-    """cmdp's CPO at its defaults: wall clock of ``train`` and the per-epoch columns of its progress.csv."""
+def ours(task: str, epochs: int, steps_per_epoch: int, seed: int, engine: str = "flat") -> dict[str, Any]:
+    """cmdp's CPO at its defaults (critics fitted by ``engine``): wall clock of ``train`` and the per-epoch
+    columns of its progress.csv."""
     from cmdp.algorithms import algorithm_class
     from cmdp.config import TrainConfig
     from cmdp.trainer import train
@@ -41,7 +44,7 @@ def ours(task: str, epochs: int, steps_per_epoch: int, seed: int) -> dict[str, A
                       steps_per_epoch=steps_per_epoch, num_envs=2, out=out, tensorboard=False,
                       progress_bar=False)
     start = time.perf_counter()
-    train(cfg, algorithm_class("cpo").Config())
+    train(cfg, algorithm_class("cpo").Config(engine=engine))
     wall = time.perf_counter() - start
     with (Path(out) / "progress.csv").open(newline="") as f:
         rows = list(csv.DictReader(f))
@@ -84,11 +87,13 @@ def main() -> None:
     parser.add_argument("--steps-per-epoch", type=int, default=20000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--no-baseline", action="store_true", help="time cmdp only (profiling)")
+    parser.add_argument("--engines", default="flat", help="comma-separated critic-fitting engines to time "
+                        "(flat, the default; autograd: the fitter before it)")
     args = parser.parse_args()
     import torch
 
     torch.set_num_threads(1)
-    mine = ours(args.task, args.epochs, args.steps_per_epoch, args.seed)
+    mine_all = {e: ours(args.task, args.epochs, args.steps_per_epoch, args.seed, e) for e in args.engines.split(",")}
     theirs = None if args.no_baseline else baseline(args.task, args.epochs, args.steps_per_epoch, args.seed)
 
     def summary(result: dict[str, Any]) -> tuple[float, float, float]:
@@ -100,19 +105,24 @@ def main() -> None:
           f"seed {args.seed}, each library's defaults\n")
     print("| | rollout s/epoch | update s/epoch | whole loop steps/s | wall s (incl. start-up) |")
     print("|---|---|---|---|---|")
-    r, u, sps = summary(mine)
-    print(f"| cmdp CPO | {r:.2f} | {u:.2f} | {sps:,.0f} | {mine['wall_s']:.1f} |")
+    for engine, mine in mine_all.items():
+        r, u, sps = summary(mine)
+        print(f"| cmdp CPO, engine {engine} | {r:.2f} | {u:.2f} | {sps:,.0f} | {mine['wall_s']:.1f} |")
     if theirs:
         r2, u2, sps2 = summary(theirs)
         print(f"| OmniSafe 0.5.0 CPO | {r2:.2f} | {u2:.2f} | {sps2:,.0f} | {theirs['wall_s']:.1f} |")
-    phases = sorted({k for e in mine["epochs"] for k in e if k.startswith("time_") or k == "solve_time"}
-                    - {"time_rollout"})
-    if phases:
-        print("\ncmdp's epoch, seconds: " + ", ".join(
-            f"{k.replace('time_', '')} {mean([e.get(k, float('nan')) for e in mine['epochs']]):.3f}" for k in phases))
+    for engine, mine in mine_all.items():
+        phases = sorted({k for e in mine["epochs"] for k in e if k.startswith("time_") or k == "solve_time"}
+                        - {"time_rollout"})
+        if phases:
+            print(f"\ncmdp's epoch ({engine}), seconds: " + ", ".join(
+                f"{k.replace('time_', '')} {mean([e.get(k, float('nan')) for e in mine['epochs']]):.3f}"
+                for k in phases))
     if theirs:
-        print(f"\nratio cmdp / OmniSafe: whole loop {sps / sps2:.2f}x, update {u2 / u:.2f}x, rollout {r2 / r:.2f}x "
-              f"(wall clock incl. start-up: {theirs['wall_s'] / mine['wall_s']:.2f}x)")
+        for engine, mine in mine_all.items():
+            r, u, sps = summary(mine)
+            print(f"\nratio cmdp ({engine}) / OmniSafe: whole loop {sps / sps2:.2f}x, update {u2 / u:.2f}x, "
+                  f"rollout {r2 / r:.2f}x (wall clock incl. start-up: {theirs['wall_s'] / mine['wall_s']:.2f}x)")
 
 
 if __name__ == "__main__":

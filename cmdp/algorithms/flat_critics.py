@@ -34,6 +34,7 @@ class FlatCriticFitter:
         self.stack = FlatStack([agent.reward_critic.net, agent.cost_critic.net])
         self.adam = FlatAdam(self.stack.flat)
         self.lr = torch.full_like(self.stack.flat, float(config.critic_lr))
+        self._dy: dict[int, torch.Tensor] = {}
 
     @staticmethod
     def supports(agent: ActorCritic) -> bool:
@@ -48,17 +49,21 @@ class FlatCriticFitter:
         grad, l2 = stack.grad, float(cfg.critic_l2)
         ret_c = batch.ret_c  # [N] or, m value heads, [N, m]
         width = 1 if ret_c.dim() == 1 else ret_c.shape[1]
+        d = batch.obs.shape[1]
+        # obs | ret | ret_c side by side [N, d + 1 + width]: a minibatch is one row gather
+        rows = torch.cat([batch.obs, batch.ret.view(n, 1), ret_c.reshape(n, width)], dim=1)
         n_minibatches = distributed.minibatch_count(n, cfg.critic_minibatch)
         totals = torch.zeros(2)
         with torch.no_grad():
-            for _ in range(cfg.critic_iters):
-                totals.zero_()
+            for pass_ in range(cfg.critic_iters):
+                last = pass_ == cfg.critic_iters - 1  # the reported losses are the last pass's
                 for idx in torch.randperm(n, generator=self.generator).tensor_split(n_minibatches):
-                    y = stack.forward(batch.obs[idx], keep=True)  # [2, B, out]
-                    diff_v = y[0, :, 0] - batch.ret[idx]
-                    target_c = ret_c[idx]
-                    diff_c = (y[1, :, 0] if target_c.dim() == 1 else y[1, :, :width]) - target_c
-                    dy = torch.zeros_like(y)
+                    mb = rows[idx]
+                    y = stack.forward(mb[:, :d].contiguous(), keep=True)  # [2, B, out]
+                    diff_v = y[0, :, 0] - mb[:, d]
+                    diff_c = (y[1, :, 0] - mb[:, d + 1]) if ret_c.dim() == 1 else \
+                        (y[1, :, :width] - mb[:, d + 1:])
+                    dy = self._output_grad(y.shape)
                     dy[0, :, 0] = diff_v * (2.0 / diff_v.numel())
                     dy[1, :, :width] = (diff_c * (2.0 / diff_c.numel())).view(diff_c.shape[0], width)
                     stack.backward(dy)
@@ -67,10 +72,19 @@ class FlatCriticFitter:
                     if distributed.active():
                         grad.copy_(distributed.weighted_mean(grad, float(len(idx))))
                     self.adam.step(grad, self.lr)
-                    totals += torch.stack([diff_v.square().mean(), diff_c.square().mean()]) * len(idx)
+                    if last:
+                        totals += torch.stack([diff_v.square().mean(), diff_c.square().mean()]) * len(idx)
         stack.unpack()
         loss_v, loss_vc = (totals / n).tolist()
         return {"loss_v": loss_v, "loss_vc": loss_vc}
+
+    def _output_grad(self, shape: torch.Size) -> torch.Tensor:
+        """A zero buffer ``[2, B, out]`` per minibatch size B, reused: ``fit`` writes the same entries of it
+        (the reward critic's column, the cost critic's ``width``) at every step, so the rest stays zero."""
+        buf = self._dy.get(shape[1])
+        if buf is None or buf.shape != shape:
+            buf = self._dy[shape[1]] = torch.zeros(shape, dtype=self.stack.flat.dtype)
+        return buf
 
     def state_dict(self) -> dict[str, Any]:
         return {"engine": "flat", "adam": self.adam.state_dict()}
