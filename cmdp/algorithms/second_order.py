@@ -140,7 +140,8 @@ class CriticFitter:
         """torch.optim.Adam's state; a flat fitter's checkpoint is refused (its moments are in another layout)."""
         if saved.get("engine") == "flat":
             raise BadInputError("bad value for engine: 'autograd'; this checkpoint's critic optimiser state was "
-                                "saved by the flat engine: resume with --engine flat")
+                                "saved by the flat critic fitter, which this run does not use (--engine autograd, "
+                                "or critics the flat stack cannot hold): resume with --engine flat")
         self.optimizer.load_state_dict(saved)
 
 
