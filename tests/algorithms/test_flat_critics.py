@@ -1,5 +1,7 @@
 """FlatCriticFitter (the second-order methods' critic fitting on the flat engine's parts) against
-second_order.CriticFitter (autograd and torch.optim.Adam) on the same batch and minibatches."""
+second_order.CriticFitter (autograd and torch.optim.Adam) on the same batch and minibatches; checkpoints of
+either fitter read by the other (or refused); which fitter each algorithm gets per --engine; and --engine
+autograd keeping the progress.csv of cmdp before the flat fitter."""
 
 from __future__ import annotations
 
