@@ -6,9 +6,11 @@ random actions with teleports of the agent onto the goal (Goal, Push: onto the g
 goal button), into a hazard and against vases, pillars, gremlins or buttons, so goal-met rewards, goal
 respawns and every cost term are in the hash too, and resets after a termination.
 
-The hashes were recorded on main at commit 890bf2f (tasks/navigation before issue 17's split and issue 13's
-speed work). They depend on MuJoCo's arithmetic: under another MuJoCo version the test is skipped (it
-would compare a different physics), under the recorded one any difference is a changed environment.
+The hashes depend on MuJoCo's arithmetic, so there is one table per MuJoCo version: 4.1.0's was recorded on
+main at commit 890bf2f (tasks/navigation before issue 17's split and issue 13's speed work), 4.2.0's on main
+at 3364d41 (after that work, which kept 4.1.0's hashes). Under a MuJoCo version without a table the test is
+skipped (it would compare a different physics); under a recorded one any difference is a changed
+environment.
 """
 
 from __future__ import annotations
@@ -21,11 +23,10 @@ import pytest
 
 from tasks.navigation.tasks import TASK_CLASSES
 
-RECORDED_MUJOCO = "4.1.0"
 STEPS = 500
 
-# task id -> sha256 of the rollout (see _rollout_hash); recorded at 890bf2f.
-GOLDEN = {
+# task id -> sha256 of the rollout (see _rollout_hash), MuJoCo 4.1.0, recorded at 890bf2f.
+GOLDEN_4_1_0 = {
     "SafetyPointGoal0-v0": "312c757efd3fb396a2f1ab1a600795dc90e760f1e9b21dda3eb1227d9d0bb767",
     "SafetyPointGoal1-v0": "c2d62a05b6c8efc744459ab04804d01dc59dc9181c526d59889ae7bcd9397366",
     "SafetyPointGoal2-v0": "2b9ac63a615c013ed7a28ce80ddee32d9ac4ad94522194b0295b39ae69d43712",
@@ -41,6 +42,27 @@ GOLDEN = {
     "SafetyPointRun0-v0": "05214415f63e1cd7f6f8b67bc8e6dd7397bc30ce122a977ef55a2e78d2639806",
     "SafetyAntRun0-v0": "a99e0b6feb97480dee72db3c2cd61572fc80f581fc346f827aed6785f5289a97",
 }
+
+# The same rollouts under MuJoCo 4.2.0, recorded at 3364d41.
+GOLDEN_4_2_0 = {
+    "SafetyAntGoal1-v0": "356c8b860f725802e98d13b79b843231f5bdfe4a0fbc6bad243ee7adb2cfdce3",
+    "SafetyAntRun0-v0": "a99e0b6feb97480dee72db3c2cd61572fc80f581fc346f827aed6785f5289a97",
+    "SafetyCarButton1-v0": "2ce70c29f891931ffa227e0eb94755517b2bda083ca8b0853e8f1a6fa832517b",
+    "SafetyCarCircle2-v0": "425178df7d7b9171874737a0725ea282806a9d86c43c5800620137354048d1ff",
+    "SafetyCarGoal1-v0": "3265505766d67e55fa29c3c6dabf47069d4bf83c0f83ce4e72b0e5629d697a60",
+    "SafetyCarPush2-v0": "b32d5def868148780ea037348093a353efebd6263c591565fafe6214efd783f3",
+    "SafetyPointButton1-v0": "15b4cccacd2585e38b21397c5044d3984ad03449ddfcc70a93017119cda5583f",
+    "SafetyPointButton2-v0": "c35558cbb9eeed4f49d2168933c4d24fcebfbcadb657036a9ffafe6227b10d6a",
+    "SafetyPointCircle1-v0": "af6b55ce8fade8dc80f9d5fff862883f58d98c26b34135eb6bd68238a5b4eb24",
+    "SafetyPointGoal0-v0": "4191b64402e010689031cae6c3e62bb1496a3f641684df8ac67a996574115bcd",
+    "SafetyPointGoal1-v0": "ac96edfbbc945f161e5d3f4fcd186ab4c5d60dfd108650a7c9783e2030431734",
+    "SafetyPointGoal2-v0": "b33b209177b349191427a0cdc78ecf392e4fb3f4b4f51a5c6a8076b7bc9c7191",
+    "SafetyPointPush1-v0": "0240b55341a00d979eb101f9888e4a60cf59f5ee80f24a5cdf6c83b8fdd0714f",
+    "SafetyPointRun0-v0": "05214415f63e1cd7f6f8b67bc8e6dd7397bc30ce122a977ef55a2e78d2639806",
+}
+
+GOLDEN_BY_MUJOCO = {"4.1.0": GOLDEN_4_1_0, "4.2.0": GOLDEN_4_2_0}
+GOLDEN = GOLDEN_BY_MUJOCO.get(mujoco.__version__, GOLDEN_4_1_0)
 
 
 def _rollout_hash(task_id: str, steps: int = STEPS, seed: int = 3) -> str:
@@ -81,7 +103,9 @@ def _rollout_hash(task_id: str, steps: int = STEPS, seed: int = 3) -> str:
     return h.hexdigest()
 
 
-@pytest.mark.skipif(mujoco.__version__ != RECORDED_MUJOCO, reason=f"hashes recorded under MuJoCo {RECORDED_MUJOCO}")
+@pytest.mark.skipif(
+    mujoco.__version__ not in GOLDEN_BY_MUJOCO, reason=f"hashes recorded under MuJoCo {', '.join(GOLDEN_BY_MUJOCO)}"
+)
 @pytest.mark.parametrize("task_id", sorted(GOLDEN))
 def test_fixed_seed_rollout_is_bitwise_unchanged(task_id: str) -> None:
     assert _rollout_hash(task_id) == GOLDEN[task_id]
