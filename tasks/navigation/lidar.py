@@ -13,6 +13,8 @@ For an object at world position p and the agent at position a with rotation matr
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 __all__ = ["pseudo_lidar", "LidarIndex"]
@@ -26,32 +28,80 @@ class LidarIndex:
     Args:
         group_sizes: number of objects in each group, in observation order.
         num_bins: bins per group.
+
+    Contribution r (0: the object's bin b, 1: b + 1, 2: b - 1, mod n) of object j goes to the flat output
+    index ``table[r, j * (n + 1) + b]``: one gather of the (3, N) indices per call. The extra (n + 1)-th
+    entry per object maps b = n (theta rounded up to exactly 2 pi) like b = 0.
     """
 
     def __init__(self, group_sizes: list[int], num_bins: int = 16) -> None:
         if num_bins < 3:
             raise ValueError(f"num_bins must be >= 3 (aliasing touches 3 distinct bins), got {num_bins}")
-        self.num_bins = num_bins
+        n = num_bins
+        self.num_bins = n
         self.num_groups = len(group_sizes)
         self.num_objects = int(sum(group_sizes))
-        self.size = self.num_groups * num_bins
-        # Row r of bin_table maps an object's bin b to the r-th bin it writes: b itself, b + 1, b - 1
-        # (mod n). One extra column maps b = n (theta rounded up to exactly 2 pi) like b = 0.
-        b = np.arange(num_bins + 1) % num_bins
-        self.bin_table = np.stack([b, (b + 1) % num_bins, (b - 1) % num_bins])
-        # The flat output index of contribution r of object j in bin b is table[key[r, j] + b]: one gather per
-        # call. table holds, for every (r, group), the group's block offset plus bin_table[r] (n + 1 entries).
+        self.size = self.num_groups * n
+        b = np.arange(n + 1) % n
+        bin_table = np.stack([b, (b + 1) % n, (b - 1) % n])  # (3, n + 1)
         group = np.repeat(np.arange(self.num_groups), group_sizes).astype(np.intp)
-        block = (np.arange(3)[:, None] * self.num_groups + np.arange(self.num_groups)[None, :]) * (num_bins + 1)
-        self.table = (np.arange(self.num_groups)[None, :, None] * num_bins + self.bin_table[:, None, :]).ravel()
-        self.key = block[:, group]  # (3, num_objects)
-        # weights of the 3 contributions, times the reading: row 0 stays 1, rows 1-2 are alpha, 1 - alpha
-        self._weights = np.ones((3, self.num_objects))
-        self._val = np.empty((3, self.num_objects))
-        self._idx = np.empty((3, self.num_objects), np.intp)
-        # scratch for the egocentric vectors and their views (x, y columns), reused every call
-        self._ego = np.empty((self.num_objects, 2))
-        self._x, self._y = self._ego[:, 0], self._ego[:, 1]
+        # (3, N * (n + 1)): entry [r, j * (n + 1) + b] is contribution r's output index for object j in bin b
+        self.table = (group[None, :, None] * n + bin_table[:, None, :]).reshape(3, -1).astype(np.intp)
+        # object j's first entry in a row of table, as a float: added to the bin (an integral float)
+        self.row_offset = np.arange(self.num_objects, dtype=np.float64) * (n + 1)
+        self.fill = self._kernel()
+
+    def _kernel(self) -> Callable[[np.ndarray, np.ndarray, float, np.ndarray], None]:
+        """The lidar of these groups as a closure over its scratch buffers.
+
+        ``fill(rel (N, 3), mat2 (3, 2), max_dist, out)`` writes the readings into the zero-filled ``out``.
+        Every call is a ufunc with its output given and its constants as 0-d arrays (a Python float costs
+        a conversion per call): 16 numpy calls for any number of objects and groups.
+        """
+        N, n = self.num_objects, self.num_bins
+        table, row_offset = self.table, self.row_offset
+        ego = np.empty((N, 2))  # egocentric (x, y) of each object
+        x, y = ego[:, 0], ego[:, 1]
+        val = np.empty((3, N))  # per contribution: reading, alpha * reading, (1 - alpha) * reading
+        reading, val_next, val_prev = val[0], val[1], val[2]
+        val_flat = val.reshape(-1)
+        theta = np.empty(N)  # the angle in bin units
+        whole = np.empty(N)  # floor(theta): the bin, as a float
+        alpha = np.empty(N)  # theta - floor(theta): the fractional position inside the bin
+        beta = np.empty(N)  # 1 - alpha
+        row = np.empty(N)  # row_offset + bin, an integral float
+        idx = np.empty((3, N), np.intp)
+        idx_flat = idx.reshape(-1)
+        if N and not (np.shares_memory(val_flat, val) and np.shares_memory(idx_flat, idx)):  # pragma: no cover
+            raise AssertionError("flat views of the lidar buffers are copies")
+        one, bins_per_rad, num_bins = np.array(1.0), np.array(n / _TWO_PI), np.array(float(n))
+        scale: dict[float, np.ndarray] = {}  # max_dist -> the 0-d array -1 / max_dist
+        matmul, hypot, arctan2, remainder, floor = np.matmul, np.hypot, np.arctan2, np.remainder, np.floor
+        subtract, multiply, add, maximum_at, intp = np.subtract, np.multiply, np.add, np.maximum.at, np.intp
+
+        def fill(rel: np.ndarray, mat2: np.ndarray, max_dist: float, out: np.ndarray) -> None:
+            neg_inv = scale.get(max_dist)
+            if neg_inv is None:
+                neg_inv = scale[max_dist] = np.array(-1.0 / max_dist)
+            matmul(rel, mat2, ego)
+            hypot(x, y, reading)
+            multiply(reading, neg_inv, reading)
+            add(reading, one, reading)  # = (max_dist - d) / max_dist; negative beyond max_dist (see below)
+            # theta in bin units, in [0, n]; mod 2 pi may round up to exactly 2 pi (bin n, handled as bin 0)
+            arctan2(y, x, theta)
+            multiply(theta, bins_per_rad, theta)
+            remainder(theta, num_bins, theta)
+            floor(theta, whole)
+            subtract(theta, whole, alpha)  # exact
+            multiply(alpha, reading, val_next)
+            subtract(one, alpha, beta)
+            multiply(beta, reading, val_prev)
+            add(whole, row_offset, row)
+            table.take(row.astype(intp), 1, idx)
+            # every bin of out starts at 0.0, so max(0, reading) needs no clamp: a negative value never wins
+            maximum_at(out, idx_flat, val_flat)
+
+        return fill
 
 
 def pseudo_lidar(
@@ -69,28 +119,10 @@ def pseudo_lidar(
         mat: (3, 3) agent rotation matrix (body to world, MuJoCo's ``xmat``), or its first two columns (3, 2).
         index: the groups' index arrays.
         max_dist: lidar range (m).
-        out: optional zero-filled (num_groups * num_bins,) array to write into.
+        out: optional (num_groups * num_bins,) array to write into; every entry must be 0.0.
     """
     if out is None:
         out = np.zeros(index.size)
-    if index.num_objects == 0:
-        return out
-    n = index.num_bins
-    np.matmul(rel, mat[:, :2], out=index._ego)
-    x, y = index._x, index._y
-    reading = np.hypot(x, y)
-    reading *= -1.0 / max_dist
-    reading += 1.0
-    np.maximum(reading, 0.0, out=reading)  # = max(0, max_dist - d) / max_dist
-    # theta in bin units, in [0, n]; theta mod 2 pi may round up to exactly 2 pi (bin n, handled as bin 0)
-    f = np.arctan2(y, x)
-    f *= n / _TWO_PI
-    f %= n
-    b = f.astype(np.intp)
-    w, val = index._weights, index._val
-    np.subtract(f, b, out=w[1])  # alpha: the fractional position inside the bin
-    np.subtract(1.0, w[1], out=w[2])
-    np.multiply(w, reading, out=val)
-    idx = np.add(index.key, b, out=index._idx)
-    np.maximum.at(out, index.table.take(idx), val)
+    if index.num_objects:
+        index.fill(rel, mat[:, :2], max_dist, out)
     return out
