@@ -56,7 +56,7 @@ class LidarIndex:
 
         ``fill(rel (N, 3), mat2 (3, 2), max_dist, out)`` writes the readings into the zero-filled ``out``.
         Every call is a ufunc with its output given and its constants as 0-d arrays (a Python float costs
-        a conversion per call): 16 numpy calls for any number of objects and groups.
+        a conversion per call): 17 numpy calls for any number of objects and groups.
         """
         N, n = self.num_objects, self.num_bins
         table, row_offset = self.table, self.row_offset
@@ -74,10 +74,11 @@ class LidarIndex:
         idx_flat = idx.reshape(-1)
         if N and not (np.shares_memory(val_flat, val) and np.shares_memory(idx_flat, idx)):  # pragma: no cover
             raise AssertionError("flat views of the lidar buffers are copies")
-        one, bins_per_rad, num_bins = np.array(1.0), np.array(n / _TWO_PI), np.array(float(n))
+        zero, one, bins_per_rad, num_bins = np.array(0.0), np.array(1.0), np.array(n / _TWO_PI), np.array(float(n))
         scale: dict[float, np.ndarray] = {}  # max_dist -> the 0-d array -1 / max_dist
         matmul, hypot, arctan2, remainder, floor = np.matmul, np.hypot, np.arctan2, np.remainder, np.floor
-        subtract, multiply, add, maximum_at, intp = np.subtract, np.multiply, np.add, np.maximum.at, np.intp
+        subtract, multiply, add, maximum, intp = np.subtract, np.multiply, np.add, np.maximum, np.intp
+        maximum_at = np.maximum.at
 
         def fill(rel: np.ndarray, mat2: np.ndarray, max_dist: float, out: np.ndarray) -> None:
             neg_inv = scale.get(max_dist)
@@ -86,7 +87,8 @@ class LidarIndex:
             matmul(rel, mat2, ego)
             hypot(x, y, reading)
             multiply(reading, neg_inv, reading)
-            add(reading, one, reading)  # = (max_dist - d) / max_dist; negative beyond max_dist (see below)
+            add(reading, one, reading)
+            maximum(reading, zero, out=reading)  # = max(0, max_dist - d) / max_dist (clamped: see the test of -0.0)
             # theta in bin units, in [0, n]; mod 2 pi may round up to exactly 2 pi (bin n, handled as bin 0)
             arctan2(y, x, theta)
             multiply(theta, bins_per_rad, theta)
@@ -98,7 +100,6 @@ class LidarIndex:
             multiply(beta, reading, val_prev)
             add(whole, row_offset, row)
             table.take(row.astype(intp), 1, idx)
-            # every bin of out starts at 0.0, so max(0, reading) needs no clamp: a negative value never wins
             maximum_at(out, idx_flat, val_flat)
 
         return fill
@@ -119,7 +120,7 @@ def pseudo_lidar(
         mat: (3, 3) agent rotation matrix (body to world, MuJoCo's ``xmat``), or its first two columns (3, 2).
         index: the groups' index arrays.
         max_dist: lidar range (m).
-        out: optional (num_groups * num_bins,) array to write into; every entry must be 0.0.
+        out: optional zero-filled (num_groups * num_bins,) array to write into.
     """
     if out is None:
         out = np.zeros(index.size)

@@ -79,6 +79,26 @@ def test_aliasing_and_max_by_hand() -> None:
     assert out.max() == pytest.approx(2 / 3) and np.isfinite(out).all()
 
 
+def test_out_of_range_objects_leave_positive_zeros() -> None:
+    """Beyond max_dist every bin an object touches reads +0.0, never -0.0 or less.
+
+    Fails if the reading is not clamped at 0 before the aliasing weights: an object exactly on a bin edge
+    (alpha = 0) would give alpha * reading = -0.0, and the max into the zero-filled output keeps -0.0 (the
+    observation's bytes would change, though it compares equal).
+    """
+    eye = np.eye(3)
+    index = LidarIndex([3, 2])
+    rel = np.array([[3.5, 0.0, -0.1], [0.0, -4.0, -0.1], [-5.0, 0.0, -0.1], [7.0, 0.0, -0.1], [0.0, 3.0, -0.1]])
+    out = pseudo_lidar(rel, eye, index, 3.0)
+    assert out.shape == (32,)
+    assert not out.any() and not np.signbit(out).any()
+    # one object in range among out-of-range ones of the same group: only its three bins are set
+    rel[1] = [0.0, 1.5, -0.1]
+    out = pseudo_lidar(rel, eye, index, 3.0)
+    assert np.flatnonzero(out).tolist() == [3, 4] and not np.signbit(out).any()
+    np.testing.assert_allclose(out[[3, 4]], [0.5, 0.5], atol=1e-12)
+
+
 def _named_positions(env, names: list[str]) -> list[np.ndarray]:
     """Objects' positions by geom name (a free object's geom sits at its body's origin)."""
     ids = [mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in names]
