@@ -28,13 +28,21 @@ class CostModel:
         task, world: what the environment was built from.
         data: the environment's MjData.
         hazard_rows: rows of the hazards in the agent-to-object vectors (``Observer.lidar_rows``), if any.
+        rel: the buffer ``Observer.rel_from`` returns, if any: the hazard test reads fixed views of it.
 
     Attributes:
         geom_bits: int64 (ngeom,) bit flags per geom (Button moves GOAL_BUTTON between buttons).
         needs_contacts: whether any term (or the task: buttons) reads contacts.
     """
 
-    def __init__(self, task: TaskSpec, world: World, data: mujoco.MjData, hazard_rows: slice | None) -> None:
+    def __init__(
+        self,
+        task: TaskSpec,
+        world: World,
+        data: mujoco.MjData,
+        hazard_rows: slice | None,
+        rel: np.ndarray | None = None,
+    ) -> None:
         self._data, self._qvel = data, data.qvel
         self.geom_bits = np.where(world.agent_geom_mask, AGENT, 0).astype(np.int64)
         for kind, bit in _KIND_BIT.items():
@@ -43,6 +51,10 @@ class CostModel:
         haz = task.obj("hazards")
         self._hazard_rows = hazard_rows if haz is not None and haz.constrained else None
         self._hazard_size = haz.size if haz is not None else 0.0
+        self._rel = rel
+        if self._hazard_rows is not None and rel is not None:
+            self._hazard_x, self._hazard_y = rel[self._hazard_rows, 0], rel[self._hazard_rows, 1]  # views
+            self._hazard_dist = np.empty(self._hazard_x.shape[0])
         # Contact bits that cost, and the info key of each.
         self._contact_terms: list[tuple[str, int]] = []
         for kind, key in (("vases", "cost_vases_contact"), ("pillars", "cost_pillars"), ("gremlins", "cost_gremlins")):
@@ -70,8 +82,13 @@ class CostModel:
         total = 0.0
         if self._hazard_rows is not None:
             # SG sums size - d over hazards with d <= size; the indicator of that is 1 iff some d < size.
-            h = rel[self._hazard_rows]
-            c = 1.0 if np.count_nonzero(np.hypot(h[:, 0], h[:, 1]) < self._hazard_size) else 0.0
+            if rel is self._rel:
+                d = np.hypot(self._hazard_x, self._hazard_y, self._hazard_dist)
+            else:
+                h = rel[self._hazard_rows]
+                d = np.hypot(h[:, 0], h[:, 1])
+            size = self._hazard_size
+            c = 1.0 if any(x < size for x in d.tolist()) else 0.0
             info["cost_hazards"] = c
             total += c
         for key, bit in self._contact_terms:

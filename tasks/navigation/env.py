@@ -98,7 +98,9 @@ class NavigationEnv(gymnasium.Env):
 
         self.placer = Placer(self.robot, self.task, self.world, self.data, SUBSTEPS)
         self.observer = Observer(self.robot, self.task, self.world, self.data, NUM_BINS)
-        self.costs = CostModel(self.task, self.world, self.data, self.observer.lidar_rows.get("hazards"))
+        self.costs = CostModel(
+            self.task, self.world, self.data, self.observer.lidar_rows.get("hazards"), self.observer.rel_buffer
+        )
         self.observation_space = self.observer.observation_space
         self.obs_slices = self.observer.obs_slices
         self.obs_dim = self.observer.obs_dim

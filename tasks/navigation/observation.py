@@ -12,7 +12,7 @@ import numpy as np
 from gymnasium import spaces
 
 from tasks.navigation.levels import TaskSpec
-from tasks.navigation.lidar import LidarIndex, pseudo_lidar
+from tasks.navigation.lidar import LidarIndex
 from tasks.navigation.robots import Robot
 from tasks.navigation.world import World
 
@@ -33,6 +33,7 @@ class Observer:
         observation_space: float64 Box; lidar entries in [0, 1], sensors unbounded.
         lidar_rows: kind -> rows of that kind's objects in ``rel`` (see :meth:`rel_from`).
         lidar_start: index of the first lidar entry (the sensor block's length).
+        rel_buffer: the (N, 3) array :meth:`rel_from` fills and returns.
     """
 
     def __init__(self, robot: Robot, task: TaskSpec, world: World, data: mujoco.MjData, num_bins: int) -> None:
@@ -88,32 +89,51 @@ class Observer:
         self.lidar_start = self._sensor_dim
         self.obs_slices = slices
         self.obs_dim = k
+        # Per-step buffers and views, made once: the agent-to-object vectors (rel_from's result) and the
+        # agent's position repeated once per object, flat (a flat subtract is cheaper than a broadcast one).
+        n_obj = len(self.lidar_geoms)
+        self._rel = self.rel_buffer = np.empty((n_obj, 3))
+        self._rel_flat, self._rel_z = self._rel.reshape(-1), self._rel[:, 2]
+        if n_obj and not np.shares_memory(self._rel_flat, self._rel):  # pragma: no cover
+            raise AssertionError("a flat view of the rel buffer is a copy")
+        self._rep3 = np.tile(np.arange(3, dtype=np.intp), n_obj)
+        self._agent_rep = np.empty(3 * n_obj)
+        self._sens_head = data.sensordata[: self._sensor_dim]
+        self._mat2 = self._mat[:, :2]  # a view: the rotation's first two columns
+        self._lidar_fill = self._lidar_index.fill
         low = np.full(k, -np.inf)
         high = np.full(k, np.inf)
         low[self.lidar_start :], high[self.lidar_start :] = 0.0, 1.0
         self.observation_space = spaces.Box(low=low, high=high, dtype=np.float64)
 
     def rel_from(self, agent: np.ndarray) -> np.ndarray:
-        """(N, 3) vectors from the agent at ``agent`` (3,) to each lidar object, the object's z taken as 0."""
-        rel = self._geom_xpos.take(self.lidar_geoms, axis=0)
-        rel -= agent
-        rel[:, 2] = -agent[2]
+        """(N, 3) vectors from the agent at ``agent`` (3,) to each lidar object, the object's z taken as 0.
+
+        The result is a buffer of this Observer, overwritten by the next call (copy it to keep it).
+        """
+        rel = self._rel
+        self._geom_xpos.take(self.lidar_geoms, 0, rel, "clip")  # indices valid: "clip" only skips a buffer
+        agent.take(self._rep3, 0, self._agent_rep, "clip")
+        np.subtract(self._rel_flat, self._agent_rep, self._rel_flat)  # = p - a, row by row
+        self._rel_z.fill(-agent[2])
         return rel
 
     def observe(self, rel: np.ndarray) -> np.ndarray:
         """The observation (obs_dim,) for the current sensors and the agent-to-object vectors ``rel``."""
         obs = np.zeros(self.obs_dim)
-        sd = self._sensordata
+        k = self._sensor_dim
         if self._sens_contiguous:
-            obs[: self._sensor_dim] = sd[: self._sensor_dim]
+            obs[:k] = self._sens_head
         else:
+            sd = self._sensordata
             obs[self._sens_dst] = sd[self._sens_src]
             if self._sin_src.size:
                 th = sd[self._sin_src]
                 obs[self._sin_dst] = np.sin(th)
                 obs[self._sin_dst + 1] = np.cos(th)
-            for adr, k in self._quats:
+            for adr, j in self._quats:
                 mujoco.mju_quat2Mat(self._quat_buf, sd[adr : adr + 4])
-                obs[k : k + 9] = self._quat_buf
-        pseudo_lidar(rel, self._mat, self._lidar_index, self._max_dist, out=obs[self.lidar_start :])
+                obs[j : j + 9] = self._quat_buf
+        if self._lidar_index.num_objects:
+            self._lidar_fill(rel, self._mat2, self._max_dist, obs[k:])
         return obs
