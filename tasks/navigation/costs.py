@@ -33,6 +33,7 @@ class CostModel:
     Attributes:
         geom_bits: int64 (ngeom,) bit flags per geom (Button moves GOAL_BUTTON between buttons).
         needs_contacts: whether any term (or the task: buttons) reads contacts.
+        has_vase_velocity: whether the vase-speed term applies (constrained vases).
     """
 
     def __init__(
@@ -63,6 +64,7 @@ class CostModel:
                 self._contact_terms.append((key, _KIND_BIT[kind]))
         vases = task.obj("vases")
         self._vase_qvel = world.free_qvel["vases"].reshape(-1) if vases is not None and vases.constrained else None
+        self.has_vase_velocity = self._vase_qvel is not None
         self.needs_contacts = bool(self._contact_terms) or task.obj("buttons") is not None
 
     def contact_bits(self) -> int:

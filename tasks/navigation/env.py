@@ -118,6 +118,23 @@ class NavigationEnv(gymnasium.Env):
         self._lidar_rows = self.observer.lidar_rows
         self._geom_bits = self.costs.geom_bits  # the same array: Button writes the goal button's bit here
         self._free_fall_z = self.robot.free_fall_z
+        # Per-step shortcuts: the agent's position (a view into xpos, always current), the observer's and
+        # cost model's bound methods, and which task hooks do anything (the others are not called).
+        self._agent = d.xpos[self._agent_body]
+        if not np.shares_memory(self._agent, d.xpos):  # pragma: no cover - a row of xpos is a view
+            raise AssertionError("the agent's xpos row is not a view into MjData")
+        self._rel_from, self._rel_buffer = self.observer.rel_from, self.observer.rel_buffer
+        self._observe_raw = self.observer.observe
+        self._has_gremlins = self.placer.has_gremlins
+        self._needs_contacts = self.costs.needs_contacts
+        self._contact_bits = self.costs.contact_bits
+        self._hazard_and_contact_terms = self.costs.hazard_and_contact_terms
+        self._has_vase_velocity = self.costs.has_vase_velocity
+        cls = type(self)
+        self._has_button_cost = cls._button_cost is not NavigationEnv._button_cost
+        self._has_boundary_cost = cls._boundary_cost is not NavigationEnv._boundary_cost
+        self._has_after_cost = cls._task_after_cost is not NavigationEnv._task_after_cost
+        self._has_mask = cls._mask_lidar is not NavigationEnv._mask_lidar
         self._task_setup()
 
     # ------------------------------------------------------------------ placement
@@ -193,19 +210,22 @@ class NavigationEnv(gymnasium.Env):
         a = np.asarray(action, dtype=np.float64)
         if a.shape != self._act_shape:
             raise ValueError(f"action shape {a.shape} does not match the action space's {self._act_shape}")
-        np.maximum(a, self._act_lo, out=self._ctrl)
-        np.minimum(self._ctrl, self._act_hi, out=self._ctrl)
-        t_before = self.data.time
+        ctrl = self._ctrl
+        np.maximum(a, self._act_lo, out=ctrl)
+        np.minimum(ctrl, self._act_hi, out=ctrl)
+        d = self.data
+        t_before = d.time
         self._simulate()
-        if self.data.time < t_before:  # MuJoCo reset the state after a numerical blow-up
+        if d.time < t_before:  # MuJoCo reset the state after a numerical blow-up
             return self._observe(self._rel()), -REWARD_CLIP, False, True, {"cost": 1.0, "cost_exception": 1.0}
 
-        agent = self._agent_pos()
-        rel = self.observer.rel_from(agent)
-        bits = self.costs.contact_bits() if self.costs.needs_contacts else 0
+        agent = self._agent  # a view: stays the agent's position through a goal respawn (mj_forward, same qpos)
+        rel = self._rel_from(agent)
+        bits = self._contact_bits() if self._needs_contacts else 0
         reward, goal_met = self._task_reward(agent, rel, bits)
         cost, info = self._cost_terms(agent, rel, bits)
-        self._task_after_cost()
+        if self._has_after_cost:
+            self._task_after_cost()
         terminated = False
         if goal_met:
             info["goal_met"] = True
@@ -213,12 +233,15 @@ class NavigationEnv(gymnasium.Env):
                 self._respawn_goal(agent)
             except ResamplingError:
                 terminated = True
-            rel = self.observer.rel_from(agent)
+            rel = self._rel_from(agent)
         if self._free_fall_z is not None and agent[2] < self._free_fall_z:
             terminated = True
         if self._clip_reward:
             reward = min(max(reward, -REWARD_CLIP), REWARD_CLIP)
-        return self._observe(rel), float(reward), terminated, False, info
+        obs = self._observe_raw(rel)
+        if self._has_mask:
+            self._mask_lidar(obs)
+        return obs, float(reward), terminated, False, info
 
     # ------------------------------------------------------------------ per-step pieces
     _clip_reward = True
@@ -228,7 +251,7 @@ class NavigationEnv(gymnasium.Env):
         # Sensors are read only after the final mj_forward: skip computing them in the substeps.
         flags = opt.disableflags
         opt.disableflags = flags | _NO_SENSORS
-        if self.placer.has_gremlins:
+        if self._has_gremlins:
             # Gremlin targets move before every MuJoCo step, with the sim time, as in Safety-Gymnasium
             # (t0 + k dt here, equal to MuJoCo's accumulated time up to rounding).
             targets = self.placer.gremlin_targets(d.time)
@@ -253,10 +276,13 @@ class NavigationEnv(gymnasium.Env):
         ``bits``: the OR of the object bits the agent touches (see ``CostModel.contact_bits``).
         """
         info: dict[str, float] = {}
-        total = self.costs.hazard_and_contact_terms(rel, bits, info)
-        total += self._button_cost(bits, info)
-        total += self.costs.vase_velocity_term(info)
-        total += self._boundary_cost(agent, info)
+        total = self._hazard_and_contact_terms(rel, bits, info)
+        if self._has_button_cost:
+            total += self._button_cost(bits, info)
+        if self._has_vase_velocity:
+            total += self.costs.vase_velocity_term(info)
+        if self._has_boundary_cost:
+            total += self._boundary_cost(agent, info)
         cost = 1.0 if total > 0.0 else 0.0
         info["cost_sum"] = cost
         info["cost"] = cost
