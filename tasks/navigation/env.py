@@ -254,10 +254,11 @@ class NavigationEnv(gymnasium.Env):
         if self._has_gremlins:
             # Gremlin targets move before every MuJoCo step, with the sim time, as in Safety-Gymnasium
             # (t0 + k dt here, equal to MuJoCo's accumulated time up to rounding).
-            targets = self.placer.gremlin_targets(d.time)
-            xy = d.mocap_pos[self.placer.gremlin_mocap, :2]  # a view: writing it moves the targets
-            for k in range(SUBSTEPS):
-                xy[:] = targets[k]
+            placer = self.placer
+            placer.gremlin_targets(d.time)
+            xy = placer.gremlin_xy  # a view: writing it moves the targets
+            for target in placer.gremlin_target_views:
+                xy[...] = target
                 mujoco.mj_step(m, d)
         else:
             mujoco.mj_step(m, d, SUBSTEPS)

@@ -55,6 +55,13 @@ class Placer:
                 raise AssertionError(f"gremlin mocap ids not contiguous: {ids}")
             self.gremlin_mocap = slice(int(ids[0]), int(ids[0]) + len(ids))
             self._substep_times = np.arange(substeps) * self.model.opt.timestep
+            # per-step buffers: the targets of every substep and their views, the (sin, cos) wave
+            self.gremlin_xy = data.mocap_pos[self.gremlin_mocap, :2]  # a view: writing it moves the targets
+            self._targets = np.empty((substeps, len(ids), 2))
+            self.gremlin_target_views = [self._targets[k] for k in range(substeps)]
+            self._wave = np.empty((substeps, 2))
+            self._wave_col = self._wave[:, None, :]
+            self._travel = np.array(task.gremlin_travel)
         self.gremlin_home = np.zeros((0, 2))
         self._gremlin_quat = np.zeros((0, 4))
 
@@ -133,10 +140,15 @@ class Placer:
         self._mocap_quat[ids] = self._gremlin_quat
 
     def gremlin_targets(self, t0: float) -> np.ndarray:
-        """(substeps, n, 2) gremlin targets before each of the next MuJoCo steps, from time t0."""
-        t = t0 + self._substep_times
-        wave = np.stack([np.sin(t), np.cos(t)], axis=1) * self.task.gremlin_travel  # (substeps, 2)
-        return self.gremlin_home[None, :, :] + wave[:, None, :]
+        """(substeps, n, 2) gremlin targets before each of the next MuJoCo steps, from time t0.
+
+        A buffer, overwritten by the next call; ``gremlin_target_views[k]`` is its row k.
+        """
+        t = self._substep_times + t0
+        wave = self._wave
+        np.multiply(np.sin(t), self._travel, wave[:, 0])  # wave = (sin t, cos t) * travel, (substeps, 2)
+        np.multiply(np.cos(t), self._travel, wave[:, 1])
+        return np.add(self.gremlin_home, self._wave_col, self._targets)
 
     def placed_now(self, exclude: str, agent_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(xy (n, 2), keepout (n,)) of the agent and every placed object but ``exclude``, where they are now.
