@@ -71,10 +71,13 @@ class CostModel:
         """OR of the object bits of every object the agent touches now (0 if none)."""
         if self._data.ncon == 0:
             return 0
-        g = self._data.contact.geom
-        pair = self.geom_bits[g[:, 0]] | self.geom_bits[g[:, 1]]
-        touching = pair[(pair & AGENT) != 0]
-        return int(np.bitwise_or.reduce(touching)) if touching.size else 0
+        bits = 0
+        # a handful of contacts: a Python loop over one gather beats half a dozen small numpy calls
+        for a, b in self.geom_bits.take(self._data.contact.geom).tolist():
+            pair = a | b
+            if pair & AGENT:
+                bits |= pair
+        return bits
 
     def hazard_and_contact_terms(self, rel: np.ndarray, bits: int, info: dict[str, float]) -> float:
         """Hazards (the agent's xy inside one) and the contact terms; each written to ``info``; their sum.
