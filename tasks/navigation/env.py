@@ -247,6 +247,12 @@ class NavigationEnv(gymnasium.Env):
     _clip_reward = True
 
     def _simulate(self) -> None:
+        """The substeps, then one mj_forward: positions, contacts and sensors of the state reached."""
+        self._substeps()
+        mujoco.mj_forward(self.model, self.data)
+
+    def _substeps(self) -> None:
+        """SUBSTEPS MuJoCo steps (sensors off: they are computed once, by the mj_forward after them)."""
         m, d, opt = self.model, self.data, self._opt
         # Sensors are read only after the final mj_forward: skip computing them in the substeps.
         flags = opt.disableflags
@@ -263,7 +269,6 @@ class NavigationEnv(gymnasium.Env):
         else:
             mujoco.mj_step(m, d, SUBSTEPS)
         opt.disableflags = flags
-        mujoco.mj_forward(m, d)
 
     def _agent_pos(self) -> np.ndarray:
         return self._xpos[self._agent_body].copy()
