@@ -34,6 +34,7 @@ class _GoalMixin(NavigationEnv):
 
     def _task_setup(self) -> None:
         self._goal_row = self._lidar_rows["goal"].start  # the goal's row in the lidar objects
+        self._goal_rel = self._rel_buffer[self._goal_row]  # a view: that row of the observer's rel buffer
         self._goal_size = self.task.obj("goal").size
         self._goal_geom = int(self.world.geoms["goal"][0])
 
@@ -52,7 +53,7 @@ class _GoalMixin(NavigationEnv):
 
     def _goal_distance(self, rel: np.ndarray) -> float:
         """The agent-goal xy distance (m), from the agent-to-lidar-object vectors ``rel`` (N, 3)."""
-        g = rel[self._goal_row]
+        g = self._goal_rel if rel is self._rel_buffer else rel[self._goal_row]
         return math.hypot(g[0], g[1])
 
     def _goal_reward(self, d: float, met: bool) -> float:
