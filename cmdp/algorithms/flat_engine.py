@@ -4,9 +4,10 @@ Per minibatch step (the same mathematics as the autograd engine in ``first_order
 
 1. the trunk of the actor and the ``K - 1`` critics (reward critic, then ``m >= 1`` cost critics) runs
    forward without autograd (:class:`~cmdp.policies.flatstack.FlatStack`);
-2. the actor's loss head runs under autograd from a leaf on the actor's output rows (so every algorithm's
-   ``actor_loss(dist, mb)`` works unchanged: PPO's clip, FOCOPS, CUP, P3O ...), and the critics' squared
-   errors are differentiated by hand: d/dv mean((v - t)^2) = 2 (v - t) / B;
+2. the actor's loss head: a loss that declares ``gaussian_head_gradient`` (``ppo_clip_loss``) on a Gaussian
+   actor by hand (``clipped_surrogate_head``, no graph); any other loss under autograd from a leaf on the
+   actor's output rows (so every algorithm's ``actor_loss(dist, mb)`` works unchanged: FOCOPS, CUP, P3O ...);
+   the critics' squared errors are differentiated by hand: d/dv mean((v - t)^2) = 2 (v - t) / B;
 3. ``FlatStack.backward`` writes the trunk's gradient into the flat gradient buffer;
 4. under torch.distributed, one all-reduce of that buffer;
 5. per-network clipping to ``max_grad_norm`` (one ``index_add`` of squared entries by network, one gather);
@@ -31,6 +32,7 @@ from cmdp import distributed
 from cmdp.batch import Batch
 from cmdp.policies import Actor
 from cmdp.policies.flatstack import FlatStack
+from cmdp.policies.networks import GaussianActor
 from cmdp.policies.stacked import actor_distribution
 
 ActorLoss = Callable[[Distribution, Batch], torch.Tensor]
@@ -110,6 +112,12 @@ class PackedBatch:
         return dataclasses.replace(self.batch, **fields)  # type: ignore[arg-type]  # fields are the tensor ones
 
 
+def _plain_gaussian(actor: Actor) -> bool:
+    """Whether ``actor``'s loss head is ``DiagGaussian(out, actor.log_std)``: a GaussianActor whose head
+    distribution is not overridden."""
+    return isinstance(actor, GaussianActor) and type(actor).head_distribution is GaussianActor.head_distribution
+
+
 class FlatEngine:
     """The state and the minibatch step of the fast engine for ``actor`` and ``critics`` (their ``.net``
     MLPs; the reward critic first, then each cost critic), with per-network learning rates and clipping.
@@ -120,7 +128,7 @@ class FlatEngine:
 
     def __init__(self, actor: Actor, critic_nets: list[torch.nn.Sequential],
                  targets: Callable[[Batch], list[torch.Tensor]], max_grad_norm: float, entropy_coef: float,
-                 critic_l2: float = 0.0) -> None:
+                 critic_l2: float = 0.0, hand_head: bool = True) -> None:
         self.actor = actor
         self.extras = [p for name, p in actor.named_parameters() if not name.startswith("net.")]
         self.stack = FlatStack([actor.net, *critic_nets], self.extras)
@@ -130,6 +138,12 @@ class FlatEngine:
         self.actor_width = self.stack.out_dims[0]
         # d/dtheta of critic_l2 ||theta||^2 over the critics' entries (owner >= 1): 2 critic_l2 theta
         self.l2 = (2.0 * critic_l2) * (self.stack.owner >= 1).to(self.stack.flat.dtype) if critic_l2 else None
+        # The hand-derived loss head (``step``) applies to a GaussianActor whose only extra is its log-std, with a
+        # loss that declares ``gaussian_head_gradient`` (ppo_clip_loss); it reads the log-std's view in the flat
+        # buffer (what Adam moves). ``hand_head = False`` sends every loss through autograd.
+        self.hand_head = hand_head
+        gaussian = _plain_gaussian(actor) and len(self.extras) == 1
+        self.log_std: torch.Tensor | None = self.stack.extra_views[0] if gaussian else None
 
     @staticmethod
     def supports(actor: Actor, critic_nets: list[torch.nn.Sequential]) -> bool:
@@ -153,6 +167,47 @@ class FlatEngine:
         """One Adam step on ``mb``; returns the (actor, critic...) losses ``[K]`` (detached)."""
         stack, grad = self.stack, self.stack.grad
         y = stack.forward(mb.obs, keep=True)  # [K, B, out]
+        dy = torch.zeros_like(y)
+        hand = getattr(actor_loss, "gaussian_head_gradient", None) \
+            if self.hand_head and self.log_std is not None else None
+        if hand is not None:  # the hand-derived head (PPO's clip): no graph, no Distribution
+            with torch.no_grad():
+                loss_pi = hand(y[0, :, : self.actor_width], self.log_std, mb, self.entropy_coef,
+                               dy[0, :, : self.actor_width], stack.extra_grads[0])[0]
+        else:
+            loss_pi = self._autograd_head(y, dy, mb, actor_loss)
+        with torch.no_grad():
+            targets = self.targets(mb)  # [B] or, m value heads, [B, m]
+            if all(t.dim() == 1 for t in targets):  # one value head each: every critic in one op per stage
+                diff = y[1:, :, 0] - torch.stack(targets)  # [K - 1, B]
+                torch.mul(diff, 2.0 / diff.shape[1], out=dy[1:, :, 0])
+                losses = torch.cat([loss_pi.detach().view(1), diff.square().mean(1)])
+            else:
+                parts = [loss_pi.detach().view(1)]
+                for k, target in enumerate(targets, start=1):
+                    value = y[k, :, 0] if target.dim() == 1 else y[k, :, : target.shape[1]]
+                    diff = value - target
+                    parts.append(diff.square().mean().view(1))
+                    dy[k, :, : (1 if target.dim() == 1 else target.shape[1])] = \
+                        (diff * (2.0 / diff.numel())).view(diff.shape[0], -1)
+                losses = torch.cat(parts)
+            stack.backward(dy)
+            if self.l2 is not None:
+                grad.addcmul_(self.l2, stack.flat)
+            if distributed.active():
+                grad.copy_(distributed.weighted_mean(grad, weight))
+            norms = stack.network_sq_norms().sqrt_()
+            scale = (self.max_grad_norm / (norms + 1e-6)).clamp_(max=1.0)
+            if not bool((scale == 1.0).all()):  # a factor of exactly 1 changes nothing: only a clipped step pays
+                grad.mul_(stack.per_entry(scale))
+            self.adam.step(grad, self.lr)
+            stack.sync_extras()
+        return losses
+
+    def _autograd_head(self, y: torch.Tensor, dy: torch.Tensor, mb: Batch, actor_loss: ActorLoss) -> torch.Tensor:
+        """Any actor loss, under autograd from a leaf on the actor's rows of ``y [K, B, out]``: writes
+        d loss / d rows into ``dy`` and the extras' gradients into the flat gradient buffer; returns the loss
+        (with the entropy bonus)."""
         head = y[0, :, : self.actor_width].detach().requires_grad_()
         dist = self.actor.head_distribution(head)
         loss_pi = actor_loss(dist, mb)
@@ -160,32 +215,13 @@ class FlatEngine:
             loss_pi = loss_pi - self.entropy_coef * dist.entropy().mean()
         grads = torch.autograd.grad(loss_pi, [head, *self.extras], allow_unused=True)
         with torch.no_grad():
-            dy = torch.zeros_like(y)
             dy[0, :, : self.actor_width] = grads[0]
-            parts = [loss_pi.detach().view(1)]
-            for k, target in enumerate(self.targets(mb), start=1):  # [B] or, m value heads, [B, m]
-                value = y[k, :, 0] if target.dim() == 1 else y[k, :, : target.shape[1]]
-                diff = value - target
-                parts.append(diff.square().mean().view(1))
-                dy[k, :, : (1 if target.dim() == 1 else target.shape[1])] = \
-                    (diff * (2.0 / diff.numel())).view(diff.shape[0], -1)
-            losses = torch.cat(parts)
-            stack.backward(dy)
-            for g, out in zip(grads[1:], stack.extra_grads, strict=True):
+            for g, out in zip(grads[1:], self.stack.extra_grads, strict=True):
                 if g is None:
                     out.zero_()
                 else:
                     out.copy_(g)
-            if self.l2 is not None:
-                grad.addcmul_(self.l2, stack.flat)
-            if distributed.active():
-                grad.copy_(distributed.weighted_mean(grad, weight))
-            norms = stack.network_sq_norms().sqrt_()
-            scale = (self.max_grad_norm / (norms + 1e-6)).clamp_(max=1.0)
-            grad.mul_(stack.per_entry(scale))
-            self.adam.step(grad, self.lr)
-            stack.sync_extras()
-        return losses
+        return loss_pi
 
     def state_dict(self) -> dict[str, Any]:
         return {"engine": "flat", "adam": self.adam.state_dict()}
