@@ -112,21 +112,38 @@ def step_costs(infos: dict, done: np.ndarray, key: str = "cost") -> np.ndarray:
     return cost
 
 
-def step_cost_matrix(infos: dict, done: np.ndarray, keys: tuple[str, ...] = ("cost",)) -> np.ndarray:
+def step_cost_matrix(infos: dict, done: np.ndarray, keys: tuple[str, ...] = ("cost",),
+                     out: np.ndarray | None = None, any_done: bool | None = None, check: bool = True) -> np.ndarray:
     """The costs of the step just taken, one column per key: ``[E, m]`` float64, column j equal to
-    :func:`step_costs` of key j (written once per step for all keys: the rollout calls it every step)."""
-    out = np.zeros((done.shape[0], len(keys)))
-    final = infos.get("final_info", {}) if done.any() else None
+    :func:`step_costs` of key j (written once per step for all keys: the rollout calls it every step).
+
+    The rollout passes ``out`` (a zeroed ``[E, m]`` float64 row of its epoch buffer, written in place and
+    returned), ``any_done`` (``done.any()``, which it has already) and ``check=False`` (it checks the whole
+    epoch's costs at once afterwards: :func:`check_finite_costs`)."""
+    if out is None:
+        out = np.zeros((done.shape[0], len(keys)))
+    if any_done is None:
+        any_done = bool(done.any())
+    final = infos.get("final_info", {}) if any_done else None
     for j, key in enumerate(keys):
         if key in infos:
             mask = infos.get("_" + key)
             out[:, j] = infos[key] if mask is None else np.where(mask, infos[key], 0.0)
         if final is not None and key in final:
             out[done, j] = np.asarray(final[key], dtype=np.float64)[done]
-    if not np.isfinite(out).all():
-        bad = next(j for j in range(len(keys)) if not np.isfinite(out[:, j]).all())
-        raise NonFiniteError(f"non-finite cost {keys[bad]!r} from the environment: {out[:, bad]}")
+    if check:
+        check_finite_costs(out, keys)
     return out
+
+
+def check_finite_costs(costs: np.ndarray, keys: tuple[str, ...]) -> None:
+    """Refuse non-finite costs ``[..., m]`` (column j of key j), naming the first bad key and its values."""
+    if not np.isfinite(costs).all():
+        bad = next(j for j in range(len(keys)) if not np.isfinite(costs[..., j]).all())
+        column = costs[..., bad]
+        where = np.flatnonzero(~np.isfinite(column).reshape(-1, column.shape[-1]).all(axis=-1))[0]
+        raise NonFiniteError(f"non-finite cost {keys[bad]!r} from the environment: "
+                             f"{column.reshape(-1, column.shape[-1])[where]}")
 
 
 def final_observations(infos: dict, done: np.ndarray) -> np.ndarray:

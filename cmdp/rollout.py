@@ -25,7 +25,7 @@ import torch
 from cmdp import distributed
 from cmdp.advantages import gae
 from cmdp.batch import Batch, EpisodeStats
-from cmdp.envs import final_observations, step_cost_matrix
+from cmdp.envs import check_finite_costs, final_observations, step_cost_matrix
 from cmdp.errors import BadInputError, NonFiniteError
 from cmdp.policies import ActorCritic, IdentityNormalizer, RunningNormalizer
 from cmdp.policies.numpy_policy import NumpyPolicy
@@ -77,10 +77,14 @@ class RunningEpisodes:
         self.cost = np.zeros((num_envs, m))
         self.disc_cost = np.zeros((num_envs, m))
         self.length = np.zeros(num_envs, dtype=np.int64)
+        self._discount = np.zeros((num_envs, 1))  # gamma ** length, and the step's discounted costs: work arrays
+        self._disc_step = np.zeros((num_envs, m))
 
     def add(self, r: np.ndarray, c: np.ndarray) -> None:
         """Add one step's rewards ``[E]`` and costs ``[E, m]``."""
-        self.disc_cost += c * (self.gamma ** self.length)[:, None]
+        # disc_cost += c * (gamma ** length)[:, None], the same ufuncs into work arrays
+        np.power(self.gamma, self.length[:, None], out=self._discount)
+        self.disc_cost += np.multiply(c, self._discount, out=self._disc_step)
         self.ret += r
         self.cost += c
         self.length += 1
@@ -153,9 +157,11 @@ class Collector:
                                     means=fast is not None)
         exchange = StatisticsExchange(self.normalizer, every=EXCHANGE_EVERY)
         rounds = exchange.rounds(T)
+        contribute, step = exchange.step, self._step
         for t in range(T):
-            exchange.step(self.obs)
-            self._step(t, buf)
+            contribute(self.obs)
+            step(t, buf)
+        self._check_finite(buf, self.cost_keys)
         if fast is not None and buf.mean is not None:
             buf.logp[:] = fast.log_prob(buf.act, buf.mean)
         self.last_cost_sum = float(buf.cost.sum())
@@ -167,25 +173,38 @@ class Collector:
 
     def _step(self, t: int, buf: EpochBuffers) -> None:
         """Step ``t``: normalise the observation, act, step the envs, record into ``buf``."""
-        obs_n = self.normalizer.normalize(self.obs)
-        buf.obs[t] = obs_n
-        if self.fast is not None:  # the log-probs follow after the epoch, from the stored means
+        fast = self.fast
+        if fast is not None:  # the log-probs follow after the epoch, from the stored means
             assert buf.mean is not None
-            act, buf.mean[t], v, vc = self.fast.step(obs_n, t)
-            env_act = np.minimum(np.maximum(act, self.act_low), self.act_high)  # np.clip, without its wrapper
+            # every record written straight into the epoch's buffers (the same numbers: tests/core/test_rollout.py)
+            obs_n = self.normalizer.normalize(self.obs, out=buf.obs[t])
+            act = buf.act[t]
+            fast.step_into(obs_n, t, act, buf.mean[t], buf.val[t], buf.val_c[t])
+            env_act = np.maximum(act, self.act_low)  # np.clip's value, without its wrapper
+            np.minimum(env_act, self.act_high, out=env_act)
         else:
+            obs_n = self.normalizer.normalize(self.obs)
+            buf.obs[t] = obs_n
             act, buf.logp[t], v, vc = (x.numpy() for x in self._policy_step(torch.from_numpy(obs_n)))
             env_act = act if self.discrete else np.clip(act, self.act_low, self.act_high)
-        buf.act[t], buf.val[t], buf.val_c[t] = act, v, vc.reshape(self.num_envs, self.m)
+            buf.act[t], buf.val[t], buf.val_c[t] = act, v, vc.reshape(self.num_envs, self.m)
         self.obs, r, term, trunc, infos = self.envs.step(env_act)
-        ended = term | trunc
-        c = step_cost_matrix(infos, ended, self.cost_keys)
-        if not np.isfinite(r).all():
-            raise NonFiniteError(f"non-finite reward from the environment at step {t}: {r}")
-        buf.rew[t], buf.cost[t], buf.terminated[t], buf.done[t] = r, c, term, ended
+        ended = np.logical_or(term, trunc, out=buf.done[t])
+        any_ended = bool(ended.any())
+        # rewards and costs are checked for finiteness once per epoch (collect: _check_finite)
+        c = step_cost_matrix(infos, ended, self.cost_keys, out=buf.cost[t], any_done=any_ended, check=False)
+        buf.rew[t], buf.terminated[t] = r, term
         self.episodes.add(r, c)
-        if ended.any():
+        if any_ended:
             self._end_episodes(t, buf, infos, ended)
+
+    @staticmethod
+    def _check_finite(buf: EpochBuffers, cost_keys: tuple[str, ...]) -> None:
+        """Refuse an epoch with a non-finite reward or cost from the environment (naming the first step)."""
+        if not np.isfinite(buf.rew).all():
+            t = int(np.flatnonzero(~np.isfinite(buf.rew).all(axis=1))[0])
+            raise NonFiniteError(f"non-finite reward from the environment at step {t}: {buf.rew[t]}")
+        check_finite_costs(buf.cost, cost_keys)
 
     def _end_episodes(self, t: int, buf: EpochBuffers, infos: dict, ended: np.ndarray) -> None:
         """The envs where ``ended`` finished an episode at step ``t``: the values of their *normalised* final

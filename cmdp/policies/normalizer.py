@@ -18,6 +18,7 @@ class RunningNormalizer:
         self.count = 0.0
         self.clip = clip
         self.eps = eps
+        self._scratch: dict = {}  # float64 work arrays of update and normalize(out=), by shape
 
     def update(self, batch: np.ndarray) -> None:
         """Merge a batch ``[B, *shape]`` into the running statistics.
@@ -28,23 +29,50 @@ class RunningNormalizer:
         """
         batch = np.asarray(batch, dtype=np.float64).reshape(-1, *self.mean.shape)
         n = batch.shape[0]
-        mean = np.add.reduce(batch, axis=0) / n
-        dev = batch - mean
-        self.merge(mean, np.add.reduce(np.multiply(dev, dev, out=dev), axis=0) / n, float(n))
+        work = self.__dict__.setdefault("_scratch", {})  # (an unpickled older one has none)
+        bufs = work.get(("update", batch.shape))
+        if bufs is None:  # the batch's mean and variance and its deviations, reused at every call of a shape
+            bufs = work[("update", batch.shape)] = (np.empty(self.mean.shape), np.empty(self.mean.shape),
+                                                    np.empty(batch.shape))
+        mean, var, dev = bufs
+        np.divide(np.add.reduce(batch, axis=0, out=mean), n, out=mean)
+        np.subtract(batch, mean, out=dev)
+        np.divide(np.add.reduce(np.multiply(dev, dev, out=dev), axis=0, out=var), n, out=var)
+        self.merge(mean, var, float(n))
 
     def merge(self, mean: np.ndarray, var: np.ndarray, count: float) -> None:
         """Merge statistics (mean, population variance, count) of another set of observations."""
         if count <= 0:
             return
         total = self.count + count
-        delta = mean - self.mean
-        m2 = self.var * self.count + var * count + delta**2 * self.count * count / total
-        self.mean = self.mean + delta * count / total
-        self.var = m2 / total
+        delta = np.subtract(mean, self.mean)
+        # m2 = self.var * self.count + var * count + delta**2 * self.count * count / total, term by term in that
+        # order (delta**2 is numpy's square, delta * delta), into two arrays instead of seven
+        m2 = np.multiply(self.var, self.count)
+        term = np.multiply(var, count)
+        np.add(m2, term, out=m2)
+        np.multiply(delta, delta, out=term)
+        np.multiply(term, self.count, out=term)
+        np.multiply(term, count, out=term)
+        np.divide(term, total, out=term)
+        np.add(m2, term, out=m2)
+        np.multiply(delta, count, out=delta)
+        self.mean = np.add(self.mean, np.divide(delta, total, out=delta))
+        self.var = np.divide(m2, total, out=m2)
         self.count = total
 
-    def normalize(self, obs: np.ndarray) -> np.ndarray:
-        """Normalise ``obs`` ``[..., *shape]`` with the current statistics; returns float32."""
+    def normalize(self, obs: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """Normalise ``obs`` ``[..., *shape]`` with the current statistics; returns float32 (written into ``out``
+        and returned, where given: a float32 array of ``obs``'s shape, e.g. the rollout's epoch buffer)."""
+        if out is not None:
+            scratch = self.__dict__.setdefault("_scratch", {}).get(obs.shape)  # (an unpickled older one has none)
+            if scratch is None:
+                scratch = self._scratch[obs.shape] = np.empty(obs.shape, dtype=np.float64)
+            np.subtract(obs, self.mean, out=scratch)  # float64: obs cast exactly first, as np.asarray did
+            np.divide(scratch, np.sqrt(self.var + self.eps), out=scratch)
+            np.minimum(np.maximum(scratch, -self.clip, out=scratch), self.clip, out=scratch)
+            np.copyto(out, scratch)  # the float32 rounding astype makes
+            return out
         out = np.asarray(obs, dtype=np.float64) - self.mean
         np.divide(out, np.sqrt(self.var + self.eps), out=out)
         # np.clip's value, without its wrapper (maximum/minimum propagate NaN as clip does)
@@ -66,5 +94,8 @@ class IdentityNormalizer(RunningNormalizer):
     def update(self, batch: np.ndarray) -> None:
         pass
 
-    def normalize(self, obs: np.ndarray) -> np.ndarray:
-        return np.asarray(obs, dtype=np.float32)
+    def normalize(self, obs: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        if out is None:
+            return np.asarray(obs, dtype=np.float32)
+        np.copyto(out, obs, casting="unsafe")  # astype's cast
+        return out

@@ -37,6 +37,7 @@ class NumpyPolicy:
         self.stack = FlatStack([actor.net, agent.reward_critic.net, agent.cost_critic.net])
         self.act_dim = actor.act_dim
         self.m = getattr(agent.cost_critic, "outputs", 1)  # value heads of the cost critic (constraints)
+        self._bufs: dict[int, list[np.ndarray]] = {}
         self.refresh()
 
     @staticmethod
@@ -73,6 +74,37 @@ class NumpyPolicy:
                 h = self._act(h)
         return h
 
+    def _buffers(self, E: int) -> list[np.ndarray] | None:
+        """Per-layer output buffers for ``E`` rows (created once per ``E``): ``[E, K*H1]`` float32, then ``[K, E,
+        H]`` per later layer; None where ``step_into`` takes the plain ``forward`` (one layer, elu)."""
+        bufs = self._bufs.get(E)
+        if bufs is None and len(self.w) > 1 and self.stack.activation in ("tanh", "relu") and \
+                all(w.dtype == np.float32 for w in self.w + self.b):
+            bufs = [np.empty((E, self.w[0].shape[1]), np.float32)]
+            bufs += [np.empty((self.stack.K, E, w.shape[2]), np.float32) for w in self.w[1:]]
+            self._bufs[E] = bufs
+        return bufs
+
+    def _forward_into(self, obs: np.ndarray, bufs: list[np.ndarray]) -> np.ndarray:
+        """``forward(obs)`` written into ``bufs`` (``_buffers``): the same matmuls, adds and activations in the
+        same order, with ``out=`` instead of new arrays (the same bits; ``tests/core/test_rollout.py``)."""
+        w, b, E = self.w, self.b, obs.shape[0]
+        relu = self.stack.activation == "relu"
+        h = bufs[0]
+        np.matmul(obs, w[0], out=h)
+        np.add(h, b[0], out=h)
+        np.maximum(h, 0.0, out=h) if relu else np.tanh(h, out=h)
+        x = h.reshape(E, self.stack.K, -1).transpose(1, 0, 2)
+        last = len(w) - 1
+        for layer in range(1, last + 1):
+            h = bufs[layer]
+            np.matmul(x, w[layer], out=h)
+            np.add(h, b[layer], out=h)
+            if layer < last:
+                np.maximum(h, 0.0, out=h) if relu else np.tanh(h, out=h)
+            x = h
+        return x
+
     def begin_epoch(self, noise: np.ndarray) -> None:
         """Take the epoch's standard-normal noise ``[T, E, A]``: ``sigma * noise`` is formed for all steps at
         once (elementwise, the same numbers as step by step)."""
@@ -84,6 +116,21 @@ class NumpyPolicy:
         out = self.forward(obs)
         mean = out[0, :, : self.act_dim]
         return mean + self.scaled_noise[t], mean, *critic_values(out, self.m)
+
+    def step_into(self, obs: np.ndarray, t: int, act: np.ndarray, mean: np.ndarray, val: np.ndarray,
+                  val_c: np.ndarray) -> None:
+        """``step(obs, t)`` written into the given arrays (the rollout's epoch buffers at step ``t``): ``act``,
+        ``mean`` ``[E, A]`` float32, ``val`` ``[E]``, ``val_c`` ``[E, m]``; bit for bit ``step``'s numbers. A
+        float32 ``obs`` goes through pre-allocated layer buffers (``_forward_into``); anything else through
+        ``forward``."""
+        bufs = self._buffers(obs.shape[0]) if obs.dtype == np.float32 else None
+        out = self.forward(obs) if bufs is None else self._forward_into(obs, bufs)
+        A = self.act_dim
+        mu = out[0, :, :A]
+        np.add(mu, self.scaled_noise[t], out=act)
+        mean[...] = mu
+        val[...] = out[1, :, 0]
+        val_c[...] = out[2, :, : self.m]
 
     def log_prob(self, act: np.ndarray, mean: np.ndarray) -> np.ndarray:
         """``log pi(a|s)`` summed over the action dimensions, ``[...]`` for ``act``, ``mean [..., A]`` float32
