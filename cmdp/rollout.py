@@ -21,6 +21,8 @@ from dataclasses import dataclass, field
 import gymnasium as gym
 import numpy as np
 import torch
+import torch.nn.functional as F
+from torch import nn
 
 from cmdp import distributed
 from cmdp.advantages import gae
@@ -28,6 +30,7 @@ from cmdp.batch import Batch, EpisodeStats
 from cmdp.envs import check_finite_costs, final_observations, step_cost_matrix
 from cmdp.errors import BadInputError, NonFiniteError
 from cmdp.policies import ActorCritic, IdentityNormalizer, RunningNormalizer
+from cmdp.policies.networks import Critic
 from cmdp.policies.numpy_policy import NumpyPolicy
 from cmdp.policies.stacked import StackedMLP, actor_distribution, critic_values
 
@@ -140,6 +143,8 @@ class Collector:
         self.stack = StackedMLP([agent.actor.net, agent.reward_critic.net, agent.cost_critic.net])
         # Gaussian actors: the per-step forward in numpy with the epoch's noise drawn up front (docs/speed.md)
         self.fast = NumpyPolicy(agent) if fast and NumpyPolicy.supports(agent) else None
+        # the values of ended episodes' final observations: the critics' own torch ops without the module calls
+        self.final_values = CriticValues.of(agent) or agent.values
         envs.action_space.seed(seed)
         self.obs, _ = envs.reset(seed=seed)
         self.episodes = RunningEpisodes(self.num_envs, m, gamma)
@@ -210,7 +215,7 @@ class Collector:
         """The envs where ``ended`` finished an episode at step ``t``: the values of their *normalised* final
         observations (the bootstrap of a truncation; a termination ignores them) and the episode records."""
         last_obs = self.normalizer.normalize(final_observations(infos, ended))
-        fv, fvc = self.agent.values(torch.from_numpy(last_obs))
+        fv, fvc = self.final_values(torch.from_numpy(last_obs))
         buf.final_val[t, ended], buf.final_val_c[t, ended] = fv.numpy(), fvc.numpy().reshape(-1, self.m)
         episodes = self.episodes.close(ended)
         buf.finished.extend(episodes)
@@ -279,6 +284,41 @@ class Collector:
         disc_costs = tuple(float(v) for v in means[4 + m:]) if m > 1 else (float(disc_cost),)
         return EpisodeStats(float(ret), float(cost), float(length), float(disc_cost), int(totals[0, width]),
                             costs, disc_costs)
+
+
+class CriticValues:
+    """``agent.values`` (both critics' ``V(s)``) as the same torch ops, ``F.linear`` and the activation, called
+    directly: the same kernels on the same inputs, so the same bits, without ~12 ``nn.Module`` calls (the
+    rollout evaluates the final observation of every ended episode, one or two rows at a time)."""
+
+    ACTIVATIONS = {nn.Tanh: torch.tanh, nn.ReLU: torch.relu}
+
+    def __init__(self, agent: ActorCritic) -> None:
+        self.critics = [(self._plan(c.net), c.outputs) for c in (agent.reward_critic, agent.cost_critic)]
+
+    @classmethod
+    def _plan(cls, net: nn.Sequential) -> list:
+        return [m if isinstance(m, nn.Linear) else cls.ACTIVATIONS.get(type(m), m) for m in net]
+
+    @classmethod
+    def of(cls, agent: ActorCritic) -> CriticValues | None:
+        """The fast path for ``agent``, or None where its critics are not plain ``Critic`` MLPs."""
+        for critic in (agent.reward_critic, agent.cost_critic):
+            if type(critic) is not Critic or not isinstance(critic.net, nn.Sequential) or \
+                    any(type(m) not in (nn.Linear, nn.Tanh, nn.ReLU, nn.ELU) for m in critic.net):
+                return None
+        return cls(agent)
+
+    @torch.inference_mode()
+    def __call__(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(value ``[N]``, cost value ``[N]`` or ``[N, m]``) of ``obs [N, obs_dim]``, as ``agent.values``."""
+        values = []
+        for plan, outputs in self.critics:
+            x = obs
+            for step in plan:
+                x = F.linear(x, step.weight, step.bias) if isinstance(step, nn.Linear) else step(x)
+            values.append(x.squeeze(-1) if outputs == 1 else x)
+        return values[0], values[1]
 
 
 def _sums_and_count(episodes: np.ndarray) -> np.ndarray:

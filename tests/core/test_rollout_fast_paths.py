@@ -90,7 +90,7 @@ def test_update_merge_and_normalize_into_equal_the_plain_formulas_bit_for_bit():
     np.testing.assert_array_equal(fast.normalize(odd, out=np.zeros((1, 11), np.float32)), plain.normalize(odd))
     ident = IdentityNormalizer((11,))
     odd = odd[:, [0, 1, 2, 4, 5]]  # (1e300 overflows the float32 cast, with a warning)
-    np.testing.assert_array_equal(ident.normalize(odd, out=np.zeros((1, 11), np.float32)), ident.normalize(odd))
+    np.testing.assert_array_equal(ident.normalize(odd, out=np.zeros((1, 5), np.float32)), ident.normalize(odd))
 
 
 def test_running_episodes_add_equals_the_plain_sums_bit_for_bit():
@@ -100,7 +100,7 @@ def test_running_episodes_add_equals_the_plain_sums_bit_for_bit():
     E, m, gamma = 3, 2, 0.97
     eps = RunningEpisodes(E, m, gamma)
     ret, cost, disc, length = np.zeros(E), np.zeros((E, m)), np.zeros((E, m)), np.zeros(E, dtype=np.int64)
-    for step in range(200):
+    for _ in range(200):
         r, c = rng.normal(size=E), rng.exponential(size=(E, m))
         eps.add(r, c)
         disc += c * (gamma ** length)[:, None]
@@ -161,3 +161,25 @@ def test_a_non_finite_reward_is_still_refused():
     collector = Collector(envs, agent, RunningNormalizer((1,)), 0.9, 0.9, 0.9, seed=0)
     with pytest.raises(NonFiniteError, match="reward from the environment at step 3"):
         collector.collect(6)
+
+
+@pytest.mark.parametrize(("activation", "m"), [("tanh", 1), ("tanh", 2), ("relu", 1), ("elu", 3)])
+def test_critic_values_equal_agent_values_bit_for_bit(activation, m):
+    """Catches the module-free value path of ended episodes (``CriticValues``) skipping a layer or a bias,
+    using the wrong activation, squeezing an m-head output, or reading weights copied at construction
+    instead of the live parameters (which the update changes every epoch)."""
+    from cmdp.rollout import CriticValues
+
+    space = gym.spaces.Box(-np.inf, np.inf, (5,), np.float64)
+    agent = make_actor_critic(space, gym.spaces.Box(-1, 1, (3,), np.float32), hidden=(16, 16), n_costs=m,
+                              activation=activation)
+    values = CriticValues.of(agent)
+    assert values is not None
+    for rows in (1, 2, 7):
+        with torch.no_grad():
+            for p in agent.parameters():
+                p.add_(0.1 * torch.randn_like(p))
+        obs = torch.randn(rows, 5)
+        for fast, plain in zip(values(obs), agent.values(obs), strict=True):
+            assert fast.shape == plain.shape
+            torch.testing.assert_close(fast, plain, rtol=0, atol=0)
