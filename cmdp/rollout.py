@@ -80,14 +80,15 @@ class RunningEpisodes:
         self.cost = np.zeros((num_envs, m))
         self.disc_cost = np.zeros((num_envs, m))
         self.length = np.zeros(num_envs, dtype=np.int64)
+        self._gamma = np.array(float(gamma))
         self._discount = np.zeros((num_envs, 1))  # gamma ** length, and the step's discounted costs: work arrays
         self._disc_step = np.zeros((num_envs, m))
 
     def add(self, r: np.ndarray, c: np.ndarray) -> None:
         """Add one step's rewards ``[E]`` and costs ``[E, m]``."""
         # disc_cost += c * (gamma ** length)[:, None], the same ufuncs into work arrays
-        np.power(self.gamma, self.length[:, None], out=self._discount)
-        self.disc_cost += np.multiply(c, self._discount, out=self._disc_step)
+        np.power(self._gamma, self.length[:, None], self._discount)  # 0-d float64 gamma: the same loop
+        self.disc_cost += np.multiply(c, self._discount, self._disc_step)
         self.ret += r
         self.cost += c
         self.length += 1

@@ -91,17 +91,17 @@ class NumpyPolicy:
         w, b, E = self.w, self.b, obs.shape[0]
         relu = self.stack.activation == "relu"
         h = bufs[0]
-        np.matmul(obs, w[0], out=h)
-        np.add(h, b[0], out=h)
-        np.maximum(h, 0.0, out=h) if relu else np.tanh(h, out=h)
+        np.matmul(obs, w[0], h)  # positional outputs: less argument handling
+        np.add(h, b[0], h)
+        np.maximum(h, 0.0, out=h) if relu else np.tanh(h, h)
         x = h.reshape(E, self.stack.K, -1).transpose(1, 0, 2)
         last = len(w) - 1
         for layer in range(1, last + 1):
             h = bufs[layer]
-            np.matmul(x, w[layer], out=h)
-            np.add(h, b[layer], out=h)
+            np.matmul(x, w[layer], h)
+            np.add(h, b[layer], h)
             if layer < last:
-                np.maximum(h, 0.0, out=h) if relu else np.tanh(h, out=h)
+                np.maximum(h, 0.0, out=h) if relu else np.tanh(h, h)
             x = h
         return x
 
@@ -127,7 +127,7 @@ class NumpyPolicy:
         out = self.forward(obs) if bufs is None else self._forward_into(obs, bufs)
         A = self.act_dim
         mu = out[0, :, :A]
-        np.add(mu, self.scaled_noise[t], out=act)
+        np.add(mu, self.scaled_noise[t], act)
         mean[...] = mu
         val[...] = out[1, :, 0]
         val_c[...] = out[2, :, : self.m]
