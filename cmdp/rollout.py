@@ -163,7 +163,9 @@ class Collector:
                                     means=fast is not None)
         exchange = StatisticsExchange(self.normalizer, every=EXCHANGE_EVERY)
         rounds = exchange.rounds(T)
-        contribute, step = exchange.step, self._step
+        # outside torch.distributed the exchange's step is the normaliser's own update: called directly
+        contribute = exchange.step if exchange.shared else self.normalizer.update
+        step = self._step
         for t in range(T):
             contribute(self.obs)
             step(t, buf)

@@ -37,7 +37,7 @@ class NumpyPolicy:
         self.stack = FlatStack([actor.net, agent.reward_critic.net, agent.cost_critic.net])
         self.act_dim = actor.act_dim
         self.m = getattr(agent.cost_critic, "outputs", 1)  # value heads of the cost critic (constraints)
-        self._bufs: dict[int, list[np.ndarray]] = {}
+        self._plans: dict[int, tuple] = {}
         self.refresh()
 
     @staticmethod
@@ -50,6 +50,7 @@ class NumpyPolicy:
         self.stack.pack()
         self.w = [w.detach().numpy().copy() for w in self.stack.w]
         self.b = [b.detach().numpy().copy() for b in self.stack.b]
+        self._plans = {}  # step_into's forward plans hold the weights of the epoch
         log_std = self.actor.log_std.detach().numpy().astype(np.float32)
         self.std = np.exp(log_std)
         self.logp_const = np.float32(log_std.sum() + self.act_dim * _HALF_LOG_2PI)
@@ -74,36 +75,32 @@ class NumpyPolicy:
                 h = self._act(h)
         return h
 
-    def _buffers(self, E: int) -> list[np.ndarray] | None:
-        """Per-layer output buffers for ``E`` rows (created once per ``E``): ``[E, K*H1]`` float32, then ``[K, E,
-        H]`` per later layer; None where ``step_into`` takes the plain ``forward`` (one layer, elu)."""
-        bufs = self._bufs.get(E)
-        if bufs is None and len(self.w) > 1 and self.stack.activation in ("tanh", "relu") and \
+    def _plan(self, E: int) -> tuple | None:
+        """The pre-allocated forward for ``E`` rows, made once per ``E`` and epoch (``refresh`` drops them):
+        ``([(input view or None for obs, W, b, output buffer) per layer], mean view, value view, cost value
+        view)`` over float32 buffers ``[E, K*H1]``, then ``[K, E, H]`` per later layer; None where ``step_into``
+        takes the plain ``forward`` (one layer, elu, weights other than float32)."""
+        plan = self._plans.get(E)
+        if plan is None and len(self.w) > 1 and self.stack.activation in ("tanh", "relu") and \
                 all(w.dtype == np.float32 for w in self.w + self.b):
-            bufs = [np.empty((E, self.w[0].shape[1]), np.float32)]
-            bufs += [np.empty((self.stack.K, E, w.shape[2]), np.float32) for w in self.w[1:]]
-            self._bufs[E] = bufs
-        return bufs
+            K = self.stack.K
+            outs = [np.empty((E, self.w[0].shape[1]), np.float32)]
+            outs += [np.empty((K, E, w.shape[2]), np.float32) for w in self.w[1:]]
+            ins = [None, outs[0].reshape(E, K, -1).transpose(1, 0, 2), *outs[1:-1]]
+            last = outs[-1]
+            plan = self._plans[E] = (list(zip(ins, self.w, self.b, outs, strict=True)), last[0, :, : self.act_dim],
+                                     last[1, :, 0], last[2, :, : self.m])
+        return plan
 
-    def _forward_into(self, obs: np.ndarray, bufs: list[np.ndarray]) -> np.ndarray:
-        """``forward(obs)`` written into ``bufs`` (``_buffers``): the same matmuls, adds and activations in the
-        same order, with ``out=`` instead of new arrays (the same bits; ``tests/core/test_rollout.py``)."""
-        w, b, E = self.w, self.b, obs.shape[0]
-        relu = self.stack.activation == "relu"
-        h = bufs[0]
-        np.matmul(obs, w[0], h)  # positional outputs: less argument handling
-        np.add(h, b[0], h)
-        np.maximum(h, 0.0, out=h) if relu else np.tanh(h, h)
-        x = h.reshape(E, self.stack.K, -1).transpose(1, 0, 2)
-        last = len(w) - 1
-        for layer in range(1, last + 1):
-            h = bufs[layer]
-            np.matmul(x, w[layer], h)
-            np.add(h, b[layer], h)
-            if layer < last:
+    def _forward_into(self, obs: np.ndarray, layers: list) -> None:
+        """``forward(obs)`` written into the buffers of ``layers`` (``_plan``): the same matmuls, adds and
+        activations in the same order into pre-allocated outputs (the same bits; tests/core/)."""
+        relu, last = self.stack.activation == "relu", len(layers) - 1
+        for i, (src, w, b, h) in enumerate(layers):
+            np.matmul(obs if src is None else src, w, h)  # positional outputs: less argument handling
+            np.add(h, b, h)
+            if i < last:
                 np.maximum(h, 0.0, out=h) if relu else np.tanh(h, h)
-            x = h
-        return x
 
     def begin_epoch(self, noise: np.ndarray) -> None:
         """Take the epoch's standard-normal noise ``[T, E, A]``: ``sigma * noise`` is formed for all steps at
@@ -121,16 +118,19 @@ class NumpyPolicy:
                   val_c: np.ndarray) -> None:
         """``step(obs, t)`` written into the given arrays (the rollout's epoch buffers at step ``t``): ``act``,
         ``mean`` ``[E, A]`` float32, ``val`` ``[E]``, ``val_c`` ``[E, m]``; bit for bit ``step``'s numbers. A
-        float32 ``obs`` goes through pre-allocated layer buffers (``_forward_into``); anything else through
+        float32 ``obs`` goes through pre-allocated layer buffers (``_plan``); anything else through
         ``forward``."""
-        bufs = self._buffers(obs.shape[0]) if obs.dtype == np.float32 else None
-        out = self.forward(obs) if bufs is None else self._forward_into(obs, bufs)
-        A = self.act_dim
-        mu = out[0, :, :A]
+        plan = self._plan(obs.shape[0]) if obs.dtype == np.float32 else None
+        if plan is None:
+            out = self.forward(obs)
+            mu, v, vc = out[0, :, : self.act_dim], out[1, :, 0], out[2, :, : self.m]
+        else:
+            layers, mu, v, vc = plan
+            self._forward_into(obs, layers)
         np.add(mu, self.scaled_noise[t], act)
         mean[...] = mu
-        val[...] = out[1, :, 0]
-        val_c[...] = out[2, :, : self.m]
+        val[...] = v
+        val_c[...] = vc
 
     def log_prob(self, act: np.ndarray, mean: np.ndarray) -> np.ndarray:
         """``log pi(a|s)`` summed over the action dimensions, ``[...]`` for ``act``, ``mean [..., A]`` float32

@@ -30,11 +30,17 @@ def _policy(hidden, m, activation="tanh"):
 def test_step_into_equals_step_bit_for_bit(hidden, m, activation):
     """Catches ``step_into`` (pre-allocated layer buffers, ``out=`` matmuls) departing from ``step`` by a bit,
     a buffer reused across steps leaking the previous step's numbers (the stored records must not alias the
-    layer buffers), a wrong row / column for the value heads, and buffers of one row count used for another."""
+    layer buffers), a wrong row / column for the value heads, buffers of one row count used for another, and a
+    plan keeping the weights of an earlier epoch after ``refresh``."""
     torch.manual_seed(0)
     policy = _policy(hidden, m, activation)
     T = 6
-    for E in (2, 1, 2, 4):
+    for E in (2, 1, 2, 4, 2):
+        if E == 4:  # the next epoch's weights: the plans of the last epoch must not be reused
+            with torch.no_grad():
+                for p in policy.agent.parameters():
+                    p.add_(0.1 * torch.randn_like(p))
+            policy.refresh()
         policy.begin_epoch(torch.randn(T, E, 3).numpy())
         obs = torch.randn(T, E, 5).numpy()
         act, mean = np.zeros((T, E, 3), np.float32), np.zeros((T, E, 3), np.float32)
