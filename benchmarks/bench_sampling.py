@@ -1,6 +1,7 @@
 """Sampling speed: cmdp's rollout (``Collector.collect``) beside the same vector env stepping random actions.
 
     .venv/bin/python benchmarks/bench_sampling.py [--task SafetyHopperVelocity-v1] [--steps 20000] [--repeats 3]
+        [--plain] [--parts]
 
 Same process, same task, 2 envs, one torch thread (as benchmarks/bench_ppo_lag.py and training set it). The
 env-alone rate steps the vector env with pre-drawn random actions (its resets included, as in the rollout);
@@ -8,6 +9,12 @@ the rollout rate is a whole ``collect`` of the same number of steps with an untr
 numpy rollout policy, and with ``--plain`` also the torch path), GAE and batch assembly included. Each is
 timed ``--repeats`` times, alternating, and the best is kept. Prints both rates and their ratio (issue 13's
 target: the rollout at >= 70% of the env's own rate).
+
+``--parts`` then times one more ``collect`` with an exclusive timer around each part of the step (the
+normaliser, the numpy policy, the sub-envs' own ``step`` / ``reset``, what ``SyncVectorEnv.step`` adds around
+them, the cost matrix, the episode sums, the ended episodes' bookkeeping, ``_step``'s own storing and glue)
+and prints microseconds per vector-env step. The wrappers add about a microsecond per timed call, so the
+parts' sum is above the untimed step; their ratios are what to read.
 """
 
 from __future__ import annotations
@@ -15,6 +22,60 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Callable
+from typing import Any
+
+
+def time_parts(col: Any, steps: int) -> None:
+    """One ``collect(steps)`` of ``col`` with exclusive per-part timers; prints us per vector-env step."""
+    import cmdp.rollout as rollout
+
+    excl: dict[str, float] = {}
+    calls: dict[str, int] = {}
+    stack: list[float] = []
+    clock = time.perf_counter
+
+    def wrap(obj: Any, name: str, label: str) -> None:
+        inner: Callable = getattr(obj, name)
+
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            stack.append(0.0)
+            start = clock()
+            try:
+                return inner(*args, **kwargs)
+            finally:
+                spent, nested = clock() - start, stack.pop()
+                excl[label] = excl.get(label, 0.0) + spent - nested
+                calls[label] = calls.get(label, 0) + 1
+                if stack:
+                    stack[-1] += spent
+
+        setattr(obj, name, timed)
+
+    wrap(col.normalizer, "update", "normaliser update")
+    wrap(col.normalizer, "normalize", "normalise (into the epoch buffer)")
+    if col.fast is not None:
+        wrap(col.fast, "step_into", "numpy policy (forward, stores)")
+    for env in col.envs.envs:
+        wrap(env, "step", "sub-envs' own step (wrappers + MuJoCo)")
+        wrap(env, "reset", "sub-envs' reset")
+    wrap(col.envs, "step", "SyncVectorEnv.step around them")
+    wrap(rollout, "step_cost_matrix", "step_cost_matrix")
+    wrap(col.episodes, "add", "episode sums (RunningEpisodes.add)")
+    wrap(col, "_end_episodes", "ended episodes (final values, records)")
+    wrap(col, "_step", "_step's own (storing, glue)")
+    wrap(col, "_next_values", "after the loop: bootstrap values")
+    wrap(col, "_assemble", "after the loop: GAE, Batch")
+    start = clock()
+    col.collect(steps)
+    total = clock() - start
+    print(f"\nper part, us per {col.num_envs}-env step (exclusive times, one collect of {steps} steps):\n")
+    print("| part | us/step | calls |")
+    print("|---|---:|---:|")
+    for label, spent in sorted(excl.items(), key=lambda kv: -kv[1]):
+        print(f"| {label} | {spent * 1e6 / steps:.1f} | {calls[label]} |")
+    print(f"| collect's own (loop, log-probs, ...) | {(total - sum(excl.values())) * 1e6 / steps:.1f} | |")
+    print(f"| total | {total * 1e6 / steps:.1f} | |")
 
 
 def main() -> None:
@@ -24,6 +85,7 @@ def main() -> None:
     parser.add_argument("--num-envs", type=int, default=2)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--plain", action="store_true", help="also time the torch rollout path (fast=False)")
+    parser.add_argument("--parts", action="store_true", help="then time one collect part by part (us per step)")
     args = parser.parse_args()
     import torch
 
@@ -74,6 +136,8 @@ def main() -> None:
     for name, rate in best.items():
         print(f"| cmdp rollout, {name} | {rate:,.0f} | {rate / best_alone:.0%} |")
     print(f"\nratio rollout / env alone: {next(iter(best.values())) / best_alone:.2f}")
+    if args.parts:
+        time_parts(paths["numpy rollout policy (default)"], T)
 
 
 if __name__ == "__main__":
