@@ -184,7 +184,7 @@ class Collector:
         fast = self.fast
         if fast is not None:  # the log-probs follow after the epoch, from the stored means
             assert buf.mean is not None
-            # every record written straight into the epoch's buffers (the same numbers: tests/core/test_rollout.py)
+            # every record written straight into the epoch buffers (same bits: tests/core/test_rollout_fast_paths.py)
             obs_n = self.normalizer.normalize(self.obs, out=buf.obs[t])
             act = buf.act[t]
             fast.step_into(obs_n, t, act, buf.mean[t], buf.val[t], buf.val_c[t])
