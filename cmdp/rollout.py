@@ -21,13 +21,16 @@ from dataclasses import dataclass, field
 import gymnasium as gym
 import numpy as np
 import torch
+import torch.nn.functional as F
+from torch import nn
 
 from cmdp import distributed
 from cmdp.advantages import gae
 from cmdp.batch import Batch, EpisodeStats
-from cmdp.envs import final_observations, step_cost_matrix
+from cmdp.envs import check_finite_costs, final_observations, step_cost_matrix
 from cmdp.errors import BadInputError, NonFiniteError
 from cmdp.policies import ActorCritic, IdentityNormalizer, RunningNormalizer
+from cmdp.policies.networks import Critic
 from cmdp.policies.numpy_policy import NumpyPolicy
 from cmdp.policies.stacked import StackedMLP, actor_distribution, critic_values
 
@@ -77,10 +80,15 @@ class RunningEpisodes:
         self.cost = np.zeros((num_envs, m))
         self.disc_cost = np.zeros((num_envs, m))
         self.length = np.zeros(num_envs, dtype=np.int64)
+        self._gamma = np.array(float(gamma))
+        self._discount = np.zeros((num_envs, 1))  # gamma ** length, and the step's discounted costs: work arrays
+        self._disc_step = np.zeros((num_envs, m))
 
     def add(self, r: np.ndarray, c: np.ndarray) -> None:
         """Add one step's rewards ``[E]`` and costs ``[E, m]``."""
-        self.disc_cost += c * (self.gamma ** self.length)[:, None]
+        # disc_cost += c * (gamma ** length)[:, None], the same ufuncs into work arrays
+        np.power(self._gamma, self.length[:, None], self._discount)  # 0-d float64 gamma: the same loop
+        self.disc_cost += np.multiply(c, self._discount, self._disc_step)
         self.ret += r
         self.cost += c
         self.length += 1
@@ -136,6 +144,8 @@ class Collector:
         self.stack = StackedMLP([agent.actor.net, agent.reward_critic.net, agent.cost_critic.net])
         # Gaussian actors: the per-step forward in numpy with the epoch's noise drawn up front (docs/speed.md)
         self.fast = NumpyPolicy(agent) if fast and NumpyPolicy.supports(agent) else None
+        # the values of ended episodes' final observations: the critics' own torch ops without the module calls
+        self.final_values = CriticValues.of(agent) or agent.values
         envs.action_space.seed(seed)
         self.obs, _ = envs.reset(seed=seed)
         self.episodes = RunningEpisodes(self.num_envs, m, gamma)
@@ -153,9 +163,13 @@ class Collector:
                                     means=fast is not None)
         exchange = StatisticsExchange(self.normalizer, every=EXCHANGE_EVERY)
         rounds = exchange.rounds(T)
+        # outside torch.distributed the exchange's step is the normaliser's own update: called directly
+        contribute = exchange.step if exchange.shared else self.normalizer.update
+        step = self._step
         for t in range(T):
-            exchange.step(self.obs)
-            self._step(t, buf)
+            contribute(self.obs)
+            step(t, buf)
+        self._check_finite(buf, self.cost_keys)
         if fast is not None and buf.mean is not None:
             buf.logp[:] = fast.log_prob(buf.act, buf.mean)
         self.last_cost_sum = float(buf.cost.sum())
@@ -167,31 +181,44 @@ class Collector:
 
     def _step(self, t: int, buf: EpochBuffers) -> None:
         """Step ``t``: normalise the observation, act, step the envs, record into ``buf``."""
-        obs_n = self.normalizer.normalize(self.obs)
-        buf.obs[t] = obs_n
-        if self.fast is not None:  # the log-probs follow after the epoch, from the stored means
+        fast = self.fast
+        if fast is not None:  # the log-probs follow after the epoch, from the stored means
             assert buf.mean is not None
-            act, buf.mean[t], v, vc = self.fast.step(obs_n, t)
-            env_act = np.minimum(np.maximum(act, self.act_low), self.act_high)  # np.clip, without its wrapper
+            # every record written straight into the epoch buffers (same bits: tests/core/test_rollout_fast_paths.py)
+            obs_n = self.normalizer.normalize(self.obs, out=buf.obs[t])
+            act = buf.act[t]
+            fast.step_into(obs_n, t, act, buf.mean[t], buf.val[t], buf.val_c[t])
+            env_act = np.maximum(act, self.act_low)  # np.clip's value, without its wrapper
+            np.minimum(env_act, self.act_high, out=env_act)
         else:
+            obs_n = self.normalizer.normalize(self.obs)
+            buf.obs[t] = obs_n
             act, buf.logp[t], v, vc = (x.numpy() for x in self._policy_step(torch.from_numpy(obs_n)))
             env_act = act if self.discrete else np.clip(act, self.act_low, self.act_high)
-        buf.act[t], buf.val[t], buf.val_c[t] = act, v, vc.reshape(self.num_envs, self.m)
+            buf.act[t], buf.val[t], buf.val_c[t] = act, v, vc.reshape(self.num_envs, self.m)
         self.obs, r, term, trunc, infos = self.envs.step(env_act)
-        ended = term | trunc
-        c = step_cost_matrix(infos, ended, self.cost_keys)
-        if not np.isfinite(r).all():
-            raise NonFiniteError(f"non-finite reward from the environment at step {t}: {r}")
-        buf.rew[t], buf.cost[t], buf.terminated[t], buf.done[t] = r, c, term, ended
+        ended = np.logical_or(term, trunc, out=buf.done[t])
+        any_ended = bool(ended.any())
+        # rewards and costs are checked for finiteness once per epoch (collect: _check_finite)
+        c = step_cost_matrix(infos, ended, self.cost_keys, out=buf.cost[t], any_done=any_ended, check=False)
+        buf.rew[t], buf.terminated[t] = r, term
         self.episodes.add(r, c)
-        if ended.any():
+        if any_ended:
             self._end_episodes(t, buf, infos, ended)
+
+    @staticmethod
+    def _check_finite(buf: EpochBuffers, cost_keys: tuple[str, ...]) -> None:
+        """Refuse an epoch with a non-finite reward or cost from the environment (naming the first step)."""
+        if not np.isfinite(buf.rew).all():
+            t = int(np.flatnonzero(~np.isfinite(buf.rew).all(axis=1))[0])
+            raise NonFiniteError(f"non-finite reward from the environment at step {t}: {buf.rew[t]}")
+        check_finite_costs(buf.cost, cost_keys)
 
     def _end_episodes(self, t: int, buf: EpochBuffers, infos: dict, ended: np.ndarray) -> None:
         """The envs where ``ended`` finished an episode at step ``t``: the values of their *normalised* final
         observations (the bootstrap of a truncation; a termination ignores them) and the episode records."""
         last_obs = self.normalizer.normalize(final_observations(infos, ended))
-        fv, fvc = self.agent.values(torch.from_numpy(last_obs))
+        fv, fvc = self.final_values(torch.from_numpy(last_obs))
         buf.final_val[t, ended], buf.final_val_c[t, ended] = fv.numpy(), fvc.numpy().reshape(-1, self.m)
         episodes = self.episodes.close(ended)
         buf.finished.extend(episodes)
@@ -260,6 +287,41 @@ class Collector:
         disc_costs = tuple(float(v) for v in means[4 + m:]) if m > 1 else (float(disc_cost),)
         return EpisodeStats(float(ret), float(cost), float(length), float(disc_cost), int(totals[0, width]),
                             costs, disc_costs)
+
+
+class CriticValues:
+    """``agent.values`` (both critics' ``V(s)``) as the same torch ops, ``F.linear`` and the activation, called
+    directly: the same kernels on the same inputs, so the same bits, without ~12 ``nn.Module`` calls (the
+    rollout evaluates the final observation of every ended episode, one or two rows at a time)."""
+
+    ACTIVATIONS = {nn.Tanh: torch.tanh, nn.ReLU: torch.relu}
+
+    def __init__(self, agent: ActorCritic) -> None:
+        self.critics = [(self._plan(c.net), c.outputs) for c in (agent.reward_critic, agent.cost_critic)]
+
+    @classmethod
+    def _plan(cls, net: nn.Sequential) -> list:
+        return [m if isinstance(m, nn.Linear) else cls.ACTIVATIONS.get(type(m), m) for m in net]
+
+    @classmethod
+    def of(cls, agent: ActorCritic) -> CriticValues | None:
+        """The fast path for ``agent``, or None where its critics are not plain ``Critic`` MLPs."""
+        for critic in (agent.reward_critic, agent.cost_critic):
+            if type(critic) is not Critic or not isinstance(critic.net, nn.Sequential) or \
+                    any(type(m) not in (nn.Linear, nn.Tanh, nn.ReLU, nn.ELU) for m in critic.net):
+                return None
+        return cls(agent)
+
+    @torch.inference_mode()
+    def __call__(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(value ``[N]``, cost value ``[N]`` or ``[N, m]``) of ``obs [N, obs_dim]``, as ``agent.values``."""
+        values = []
+        for plan, outputs in self.critics:
+            x = obs
+            for step in plan:
+                x = F.linear(x, step.weight, step.bias) if isinstance(step, nn.Linear) else step(x)
+            values.append(x.squeeze(-1) if outputs == 1 else x)
+        return values[0], values[1]
 
 
 def _sums_and_count(episodes: np.ndarray) -> np.ndarray:
