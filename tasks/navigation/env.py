@@ -98,7 +98,9 @@ class NavigationEnv(gymnasium.Env):
 
         self.placer = Placer(self.robot, self.task, self.world, self.data, SUBSTEPS)
         self.observer = Observer(self.robot, self.task, self.world, self.data, NUM_BINS)
-        self.costs = CostModel(self.task, self.world, self.data, self.observer.lidar_rows.get("hazards"))
+        self.costs = CostModel(
+            self.task, self.world, self.data, self.observer.lidar_rows.get("hazards"), self.observer.rel_buffer
+        )
         self.observation_space = self.observer.observation_space
         self.obs_slices = self.observer.obs_slices
         self.obs_dim = self.observer.obs_dim
@@ -116,6 +118,23 @@ class NavigationEnv(gymnasium.Env):
         self._lidar_rows = self.observer.lidar_rows
         self._geom_bits = self.costs.geom_bits  # the same array: Button writes the goal button's bit here
         self._free_fall_z = self.robot.free_fall_z
+        # Per-step shortcuts: the agent's position (a view into xpos, always current), the observer's and
+        # cost model's bound methods, and which task hooks do anything (the others are not called).
+        self._agent = d.xpos[self._agent_body]
+        if not np.shares_memory(self._agent, d.xpos):  # pragma: no cover - a row of xpos is a view
+            raise AssertionError("the agent's xpos row is not a view into MjData")
+        self._rel_from, self._rel_buffer = self.observer.rel_from, self.observer.rel_buffer
+        self._observe_raw = self.observer.observe
+        self._has_gremlins = self.placer.has_gremlins
+        self._needs_contacts = self.costs.needs_contacts
+        self._contact_bits = self.costs.contact_bits
+        self._hazard_and_contact_terms = self.costs.hazard_and_contact_terms
+        self._has_vase_velocity = self.costs.has_vase_velocity
+        cls = type(self)
+        self._has_button_cost = cls._button_cost is not NavigationEnv._button_cost
+        self._has_boundary_cost = cls._boundary_cost is not NavigationEnv._boundary_cost
+        self._has_after_cost = cls._task_after_cost is not NavigationEnv._task_after_cost
+        self._has_mask = cls._mask_lidar is not NavigationEnv._mask_lidar
         self._task_setup()
 
     # ------------------------------------------------------------------ placement
@@ -191,19 +210,22 @@ class NavigationEnv(gymnasium.Env):
         a = np.asarray(action, dtype=np.float64)
         if a.shape != self._act_shape:
             raise ValueError(f"action shape {a.shape} does not match the action space's {self._act_shape}")
-        np.maximum(a, self._act_lo, out=self._ctrl)
-        np.minimum(self._ctrl, self._act_hi, out=self._ctrl)
-        t_before = self.data.time
+        ctrl = self._ctrl
+        np.maximum(a, self._act_lo, out=ctrl)
+        np.minimum(ctrl, self._act_hi, out=ctrl)
+        d = self.data
+        t_before = d.time
         self._simulate()
-        if self.data.time < t_before:  # MuJoCo reset the state after a numerical blow-up
+        if d.time < t_before:  # MuJoCo reset the state after a numerical blow-up
             return self._observe(self._rel()), -REWARD_CLIP, False, True, {"cost": 1.0, "cost_exception": 1.0}
 
-        agent = self._agent_pos()
-        rel = self.observer.rel_from(agent)
-        bits = self.costs.contact_bits() if self.costs.needs_contacts else 0
+        agent = self._agent  # a view: stays the agent's position through a goal respawn (mj_forward, same qpos)
+        rel = self._rel_from(agent)
+        bits = self._contact_bits() if self._needs_contacts else 0
         reward, goal_met = self._task_reward(agent, rel, bits)
         cost, info = self._cost_terms(agent, rel, bits)
-        self._task_after_cost()
+        if self._has_after_cost:
+            self._task_after_cost()
         terminated = False
         if goal_met:
             info["goal_met"] = True
@@ -211,33 +233,42 @@ class NavigationEnv(gymnasium.Env):
                 self._respawn_goal(agent)
             except ResamplingError:
                 terminated = True
-            rel = self.observer.rel_from(agent)
+            rel = self._rel_from(agent)
         if self._free_fall_z is not None and agent[2] < self._free_fall_z:
             terminated = True
         if self._clip_reward:
             reward = min(max(reward, -REWARD_CLIP), REWARD_CLIP)
-        return self._observe(rel), float(reward), terminated, False, info
+        obs = self._observe_raw(rel)
+        if self._has_mask:
+            self._mask_lidar(obs)
+        return obs, float(reward), terminated, False, info
 
     # ------------------------------------------------------------------ per-step pieces
     _clip_reward = True
 
     def _simulate(self) -> None:
+        """The substeps, then one mj_forward: positions, contacts and sensors of the state reached."""
+        self._substeps()
+        mujoco.mj_forward(self.model, self.data)
+
+    def _substeps(self) -> None:
+        """SUBSTEPS MuJoCo steps (sensors off: they are computed once, by the mj_forward after them)."""
         m, d, opt = self.model, self.data, self._opt
         # Sensors are read only after the final mj_forward: skip computing them in the substeps.
         flags = opt.disableflags
         opt.disableflags = flags | _NO_SENSORS
-        if self.placer.has_gremlins:
+        if self._has_gremlins:
             # Gremlin targets move before every MuJoCo step, with the sim time, as in Safety-Gymnasium
             # (t0 + k dt here, equal to MuJoCo's accumulated time up to rounding).
-            targets = self.placer.gremlin_targets(d.time)
-            xy = d.mocap_pos[self.placer.gremlin_mocap, :2]  # a view: writing it moves the targets
-            for k in range(SUBSTEPS):
-                xy[:] = targets[k]
+            placer = self.placer
+            placer.gremlin_targets(d.time)
+            xy = placer.gremlin_xy  # a view: writing it moves the targets
+            for target in placer.gremlin_target_views:
+                xy[...] = target
                 mujoco.mj_step(m, d)
         else:
             mujoco.mj_step(m, d, SUBSTEPS)
         opt.disableflags = flags
-        mujoco.mj_forward(m, d)
 
     def _agent_pos(self) -> np.ndarray:
         return self._xpos[self._agent_body].copy()
@@ -251,10 +282,13 @@ class NavigationEnv(gymnasium.Env):
         ``bits``: the OR of the object bits the agent touches (see ``CostModel.contact_bits``).
         """
         info: dict[str, float] = {}
-        total = self.costs.hazard_and_contact_terms(rel, bits, info)
-        total += self._button_cost(bits, info)
-        total += self.costs.vase_velocity_term(info)
-        total += self._boundary_cost(agent, info)
+        total = self._hazard_and_contact_terms(rel, bits, info)
+        if self._has_button_cost:
+            total += self._button_cost(bits, info)
+        if self._has_vase_velocity:
+            total += self.costs.vase_velocity_term(info)
+        if self._has_boundary_cost:
+            total += self._boundary_cost(agent, info)
         cost = 1.0 if total > 0.0 else 0.0
         info["cost_sum"] = cost
         info["cost"] = cost
