@@ -64,6 +64,7 @@ def learn(seed: int = 0) -> tuple[np.ndarray, list[float], object]:
     train = TrainConfig(algo="ppo_lag", task=TASK, seed=seed, num_envs=8, gamma=1.0, cost_limit=cmdp.cost_limit,
                         total_steps=EPOCHS * 8 * STEPS_PER_ENV, steps_per_epoch=8 * STEPS_PER_ENV)
     config = build(cls.Config, SETTINGS)
+    # the defaults: Adam, init 0.001, lagrangian_lr 0 (= the rule's own, 0.035)
     assert (config.multiplier_rule, config.lagrangian_init, config.lagrangian_lr) == ("adam", 0.001, 0.0)
     algorithm = cls(agent, config, train)
     eye = torch.eye(cmdp.n_states)
