@@ -11,13 +11,13 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from _fixed_batches import agent_batch
 from torch import nn
 from torch.distributions import Independent, Normal, kl_divergence
 
 from cmdp.algorithms.base import ppo_clip_loss
 from cmdp.algorithms.first_order import FirstOrderConfig, MinibatchOptimizer
 from cmdp.algorithms.flat_engine import FlatAdam, PackedBatch
-from cmdp.batch import Batch, EpisodeStats
 from cmdp.config import TrainConfig
 from cmdp.policies import make_actor_critic
 from cmdp.policies.diag_gaussian import DiagGaussian
@@ -109,19 +109,6 @@ def test_flat_adam_matches_torch_adam_per_network_lr():
     np.testing.assert_allclose(flat.numpy(), torch.cat([pa.detach(), pb.detach()]).numpy(), atol=1e-7)
 
 
-def _fixed_batch(agent, n: int = 600, seed: int = 1, m: int = 1) -> Batch:
-    gen = torch.Generator().manual_seed(seed)
-    obs = torch.randn(n, 11, generator=gen)
-    with torch.no_grad():
-        params = agent.actor.dist_params(obs)
-        dist = agent.actor.distribution_from_params(params)
-        act = dist.sample()
-    cost_shape = (n,) if m == 1 else (n, m)
-    return Batch(obs, act, dist.log_prob(act), params, torch.randn(n, generator=gen),
-                 torch.randn(*cost_shape, generator=gen), torch.randn(n, generator=gen),
-                 torch.randn(*cost_shape, generator=gen), EpisodeStats(0, 0, 0, 0, 0))
-
-
 def _engine(engine: str, entropy: float = 0.0, max_grad_norm: float = 40.0, m: int = 1):
     torch.manual_seed(0)
     agent = make_actor_critic(gym.spaces.Box(-np.inf, np.inf, (11,)), gym.spaces.Box(-1, 1, (3,)), n_costs=m)
@@ -140,7 +127,7 @@ def test_whole_update_matches_autograd_engine(entropy, max_grad_norm, m):
     for engine in ("autograd", "flat"):
         agent, opt = _engine(engine, entropy, max_grad_norm, m)
         assert (opt.fast is not None) == (engine == "flat")
-        batch = _fixed_batch(agent, m=m)
+        batch = agent_batch(agent, m=m)
         metrics = opt.run(batch, ppo_clip_loss(0.2))
         results.append((agent.state_dict(), metrics))
     (ref, m_ref), (got, m_got) = results
@@ -157,7 +144,7 @@ def test_autograd_checkpoint_resumes_in_flat_engine():
     flat engine) resumes with the flat one: the next update from the converted state equals the autograd
     engine's own next update."""
     agent_a, opt_a = _engine("autograd")
-    batch = _fixed_batch(agent_a)
+    batch = agent_batch(agent_a)
     loss = ppo_clip_loss(0.2)
     opt_a.run(batch, loss)
     agent_f, opt_f = _engine("flat")
@@ -172,7 +159,7 @@ def test_autograd_checkpoint_resumes_in_flat_engine():
 def test_flat_checkpoint_round_trip():
     """Catches optimiser state lost in the flat engine's own state_dict (a resumed run restarting Adam)."""
     agent, opt = _engine("flat")
-    batch = _fixed_batch(agent)
+    batch = agent_batch(agent)
     loss = ppo_clip_loss(0.2)
     opt.run(batch, loss)
     agent2, opt2 = _engine("flat")
@@ -187,7 +174,7 @@ def test_flat_checkpoint_round_trip():
 def test_packed_batch_minibatch_equals_plain_indexing():
     """Catches a column mix-up in the packed minibatch (obs, act, logp, params, advantages, returns)."""
     agent, _ = _engine("flat")
-    batch = _fixed_batch(agent, n=50)
+    batch = agent_batch(agent, n=50)
     idx = torch.tensor([3, 1, 49, 0, 7])
     got, want = PackedBatch(batch).minibatch(idx), batch.minibatch(idx)
     for name in ("obs", "act", "logp", "old_params", "adv", "adv_c", "ret", "ret_c"):

@@ -13,13 +13,13 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+from _fixed_batches import agent_batch
 from torch.distributions import Independent, Normal
 
 from cmdp.algorithms.base import PPOClipLoss, ppo_clip_loss
 from cmdp.algorithms.first_order import FirstOrderConfig, MinibatchOptimizer
 from cmdp.algorithms.flat_engine import FlatEngine
 from cmdp.algorithms.focops import focops_loss
-from cmdp.batch import Batch, EpisodeStats
 from cmdp.config import TrainConfig
 from cmdp.policies import make_actor_critic
 from cmdp.policies.diag_gaussian import DiagGaussian, clipped_surrogate_head
@@ -174,19 +174,6 @@ def test_head_leaves_its_inputs_unchanged():
         assert torch.equal(t, b)
 
 
-def _fixed_batch(agent, n: int = 600, seed: int = 1, m: int = 1) -> Batch:
-    gen = torch.Generator().manual_seed(seed)
-    obs = torch.randn(n, 11, generator=gen)
-    with torch.no_grad():
-        params = agent.actor.dist_params(obs)
-        dist = agent.actor.distribution_from_params(params)
-        act = dist.sample()
-    costs = (n,) if m == 1 else (n, m)
-    return Batch(obs, act, dist.log_prob(act), params, 2 * torch.randn(n, generator=gen),
-                 torch.randn(*costs, generator=gen), torch.randn(n, generator=gen), torch.randn(*costs, generator=gen),
-                 EpisodeStats(0, 0, 0, 0, 0))
-
-
 def _optimizer(hand_head: bool, entropy_coef: float = 0.0, engine: str = "flat",
                act_space: gym.Space | None = None, m: int = 1):
     torch.manual_seed(0)
@@ -225,7 +212,7 @@ def test_whole_update_hand_head_equals_autograd_head(entropy_coef, act_dim, m, m
     results = []
     for hand, engine in ((True, "flat"), (False, "flat"), (False, "autograd")):
         agent, opt = _optimizer(hand, entropy_coef, engine, gym.spaces.Box(-1, 1, (act_dim,)), m)
-        batch = _fixed_batch(agent, m=m)
+        batch = agent_batch(agent, m=m, adv_scale=2.0)
         before = calls[0]
         metrics = opt.run(batch, ppo_clip_loss(0.2))
         assert calls[0] - before == (30 if engine == "flat" and not hand else 0)
@@ -257,7 +244,7 @@ def test_losses_without_the_fast_path_keep_autograd(monkeypatch):
     for engine in ("flat", "autograd"):
         agent, opt = _optimizer(True, engine=engine)
         before = calls[0]
-        opt.run(_fixed_batch(agent), focops(agent.actor))
+        opt.run(agent_batch(agent, adv_scale=2.0), focops(agent.actor))
         assert calls[0] - before == (30 if engine == "flat" else 0)
         results.append(agent.state_dict())
     for name in results[1]:
@@ -266,7 +253,7 @@ def test_losses_without_the_fast_path_keep_autograd(monkeypatch):
     agent, opt = _optimizer(True)
     before = calls[0]
     plain = ppo_clip_loss(0.2)
-    opt.run(_fixed_batch(agent), lambda dist, mb: plain(dist, mb))
+    opt.run(agent_batch(agent, adv_scale=2.0), lambda dist, mb: plain(dist, mb))
     assert calls[0] - before == 30
 
     _, opt = _optimizer(True, act_space=gym.spaces.Discrete(4))
