@@ -28,10 +28,10 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from cmdp.checkpoint import list_checkpoints
 from cmdp.errors import BadInputError
 from cmdp.run_files import (
     CELL_FILE,
-    CHECKPOINT_NAME,
     CHECKPOINTS_FOLDER,
     DONE_MARKER,
     ERROR_FILE,
@@ -61,16 +61,9 @@ def progress_epochs(run_dir: Path) -> int:
         return max(sum(1 for _ in csv.reader(f)) - 1, 0)
 
 
-def _checkpoints(run_dir: Path) -> list[tuple[int, Path]]:
-    folder = run_dir / CHECKPOINTS_FOLDER
-    if not folder.is_dir():
-        return []
-    return sorted((int(m.group(1)), p) for p in folder.iterdir() if (m := CHECKPOINT_NAME.match(p.name)))
-
-
 def _state(run_dir: Path) -> tuple[bool, int, int]:
     """(finished, latest checkpoint epoch or 0, logged epochs): the order in which one copy is newer."""
-    found = _checkpoints(run_dir)
+    found = list_checkpoints(run_dir)
     return (run_dir / DONE_MARKER).exists(), found[-1][0] if found else 0, progress_epochs(run_dir)
 
 
@@ -81,15 +74,14 @@ def _copy_run(src: Path, dest: Path, latest_checkpoint_only: bool) -> None:
             shutil.copy2(src / name, dest / name)
         else:
             (dest / name).unlink(missing_ok=True)
-    found = _checkpoints(src)
-    keep = [] if (src / DONE_MARKER).exists() and latest_checkpoint_only else found
-    if latest_checkpoint_only and keep:
-        keep = keep[-1:]
+    found = list_checkpoints(src)
+    if latest_checkpoint_only:  # a finished run needs none to be skipped, an unfinished one its latest to resume
+        found = [] if (src / DONE_MARKER).exists() else found[-1:]
     folder = dest / CHECKPOINTS_FOLDER
-    for _, old in _checkpoints(dest):
-        if old.name not in {p.name for _, p in keep}:
+    for _, old in list_checkpoints(dest):
+        if old.name not in {p.name for _, p in found}:
             old.unlink()
-    for _, path in keep:
+    for _, path in found:
         folder.mkdir(exist_ok=True)
         if not (folder / path.name).exists():
             shutil.copy2(path, folder / path.name)
