@@ -17,7 +17,7 @@ from typing import Any
 import torch
 
 from cmdp import distributed
-from cmdp.algorithms.flat_engine import FlatAdam
+from cmdp.algorithms.flat_engine import FlatAdam, load_torch_adam_state, torch_adam_order
 from cmdp.batch import Batch
 from cmdp.errors import BadInputError
 from cmdp.policies import ActorCritic, Critic
@@ -99,22 +99,16 @@ class FlatCriticFitter:
 
     def load_torch_adam(self, saved: dict[str, Any]) -> None:
         """Convert torch.optim.Adam's per-parameter moments and step count into the flat layout."""
-        order = [i for group in saved["param_groups"] for i in group["params"]]
-        states = saved["state"]
+        order = torch_adam_order(saved)
         modules = [self.agent.reward_critic.net, self.agent.cost_critic.net]
         n_params = sum(len(list(m.parameters())) for m in modules)
         if len(order) != n_params:
             raise BadInputError(f"the checkpoint's critic optimiser holds {len(order)} parameters, the critics "
                                 f"{n_params}: it was saved for other networks")
-        if not states:  # saved before its first step: fresh moments
+        if not load_torch_adam_state(self.adam, saved, self._flat_of):  # saved before its first step: fresh moments
             self.adam.exp_avg.zero_()
             self.adam.exp_avg_sq.zero_()
             self.adam.steps = 0
-            return
-        per_param = [states[i] for i in order]
-        self.adam.exp_avg.copy_(self._flat_of([s["exp_avg"] for s in per_param]))
-        self.adam.exp_avg_sq.copy_(self._flat_of([s["exp_avg_sq"] for s in per_param]))
-        self.adam.steps = int(float(per_param[0]["step"]))
 
     def _flat_of(self, tensors: list[torch.Tensor]) -> torch.Tensor:
         """One value per critic parameter (shaped as the parameter: a Linear's weight ``[out, in]``, its bias

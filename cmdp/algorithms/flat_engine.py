@@ -79,6 +79,28 @@ class FlatAdam:
         self.steps = int(state["steps"])
 
 
+def torch_adam_order(saved: dict[str, Any]) -> list[int]:
+    """The parameter ids of torch.optim.Adam's state dict ``saved`` in the optimiser's parameter order (its
+    param groups', in turn): the order of the tensors ``load_torch_adam_state`` hands to ``flat_of``."""
+    return [i for group in saved["param_groups"] for i in group["params"]]
+
+
+def load_torch_adam_state(adam: FlatAdam, saved: dict[str, Any],
+                          flat_of: Callable[[list[torch.Tensor]], torch.Tensor]) -> bool:
+    """Copy torch.optim.Adam's state dict ``saved`` into ``adam``: both moments (``exp_avg``, ``exp_avg_sq``)
+    and the step count (Adam's bias correction). ``flat_of`` lays out one tensor per parameter (each shaped as
+    its parameter, in ``torch_adam_order``) as ``adam``'s flat buffer ``[P]``. Returns False and leaves ``adam``
+    as it is when ``saved`` holds no state (an Adam saved before its first step), True otherwise."""
+    states = saved["state"]
+    if not states:
+        return False
+    per_param = [states[i] for i in torch_adam_order(saved)]
+    adam.exp_avg.copy_(flat_of([s["exp_avg"] for s in per_param]))
+    adam.exp_avg_sq.copy_(flat_of([s["exp_avg_sq"] for s in per_param]))
+    adam.steps = int(float(per_param[0]["step"]))
+    return True
+
+
 class PackedBatch:
     """A batch whose float32 per-sample fields (1-D ``[N]`` or 2-D ``[N, k]``) sit side by side in one matrix
     ``[N, F]``: ``minibatch(idx)`` gathers the rows once and hands out column views. Other per-sample
@@ -232,17 +254,9 @@ class FlatEngine:
     def load_torch_adam(self, saved: dict[str, Any], stacked: Any) -> None:
         """Read the state of the autograd engine's torch.optim.Adam (params: ``stacked``'s weights, biases,
         then the actor's extras), so a checkpoint of either engine resumes with this one."""
-        states = saved["state"]
-        order = [i for group in saved["param_groups"] for i in group["params"]]
-        if not states:  # saved before its first step
-            return
         depth = len(stacked.weights)
-        per_param = [states[i] for i in order]
 
-        def moments(key: str) -> torch.Tensor:
-            ts = [s[key] for s in per_param]
+        def flat_of(ts: list[torch.Tensor]) -> torch.Tensor:
             return self.stack.from_stacked(ts[:depth], ts[depth:2 * depth], ts[2 * depth:])
 
-        self.adam.exp_avg.copy_(moments("exp_avg"))
-        self.adam.exp_avg_sq.copy_(moments("exp_avg_sq"))
-        self.adam.steps = int(float(per_param[0]["step"]))
+        load_torch_adam_state(self.adam, saved, flat_of)  # saved before its first step: left as it is

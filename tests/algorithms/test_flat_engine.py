@@ -17,7 +17,7 @@ from torch.distributions import Independent, Normal, kl_divergence
 
 from cmdp.algorithms.base import ppo_clip_loss
 from cmdp.algorithms.first_order import FirstOrderConfig, MinibatchOptimizer
-from cmdp.algorithms.flat_engine import FlatAdam, PackedBatch
+from cmdp.algorithms.flat_engine import FlatAdam, PackedBatch, load_torch_adam_state
 from cmdp.config import TrainConfig
 from cmdp.policies import make_actor_critic
 from cmdp.policies.diag_gaussian import DiagGaussian
@@ -107,6 +107,65 @@ def test_flat_adam_matches_torch_adam_per_network_lr():
         ref.step()
         adam.step(torch.cat([ga, gb]), lr)
     np.testing.assert_allclose(flat.numpy(), torch.cat([pa.detach(), pb.detach()]).numpy(), atol=1e-7)
+
+
+def _transposed_flat(tensors: list[torch.Tensor]) -> torch.Tensor:
+    """A flat layout of per-parameter tensors that is not their plain concatenation: matrices transposed."""
+    return torch.cat([(t.T if t.dim() == 2 else t).reshape(-1) for t in tensors])
+
+
+def test_torch_adam_state_loads_into_flat_adam_and_continues_as_torch_adam():
+    """Catches the shared conversion of torch.optim.Adam's state into FlatAdam mis-copying it: a moment lost
+    or the two swapped, the step count (Adam's bias correction) dropped, or the parameters read in the state
+    dict's key order instead of its param groups' order (the ids are relabelled here so the two differ). A real
+    torch.optim.Adam (two groups, two rates) takes 2 steps; its state is converted; one more step of FlatAdam
+    equals torch's Adam continuing to 1e-7, moments included, while each of those mis-copies is visibly off."""
+    gen = torch.Generator().manual_seed(0)
+    shapes, rates = [(3, 4), (4,), (2, 5)], [1e-2, 1e-2, 3e-3]
+    params = [nn.Parameter(torch.randn(shape, generator=gen)) for shape in shapes]
+    ref = torch.optim.Adam([{"params": params[:2], "lr": 1e-2}, {"params": params[2:], "lr": 3e-3}])
+    assert not load_torch_adam_state(FlatAdam(torch.zeros(26)), ref.state_dict(), _transposed_flat)
+
+    def grads() -> list[torch.Tensor]:
+        return [torch.randn(shape, generator=gen) for shape in shapes]
+
+    for _ in range(2):
+        for p, g in zip(params, grads(), strict=True):
+            p.grad = g
+        ref.step()
+    saved = copy.deepcopy(ref.state_dict())
+    relabel = {i: len(params) - 1 - i for i in range(len(params))}  # the same state under other ids
+    saved = {"state": {relabel[i]: s for i, s in saved["state"].items()},
+             "param_groups": [{**g, "params": [relabel[i] for i in g["params"]]} for g in saved["param_groups"]]}
+    start = _transposed_flat([p.detach() for p in params])
+    lr = _transposed_flat([torch.full(shape, rate) for shape, rate in zip(shapes, rates, strict=True)])
+    g3 = grads()
+    for p, g in zip(params, g3, strict=True):
+        p.grad = g
+    ref.step()
+    expected = _transposed_flat([p.detach() for p in params])
+    moments = [_transposed_flat([ref.state[p][key] for p in params]) for key in ("exp_avg", "exp_avg_sq")]
+    assert float((expected - start).abs().max()) > 1e-3  # the step moved the parameters
+
+    errors = {}
+    for variant in ("loaded", "moments swapped", "first moment lost", "step count lost"):
+        adam = FlatAdam(start.clone())
+        adam.exp_avg.fill_(1.0)  # what the conversion must overwrite
+        assert load_torch_adam_state(adam, saved, _transposed_flat)
+        assert adam.steps == 2 or variant != "loaded"
+        if variant == "moments swapped":
+            adam.exp_avg, adam.exp_avg_sq = adam.exp_avg_sq, adam.exp_avg
+        elif variant == "first moment lost":
+            adam.exp_avg.zero_()
+        elif variant == "step count lost":
+            adam.steps = 0
+        adam.step(_transposed_flat(g3), lr)
+        errors[variant] = float((adam.params - expected).abs().nan_to_num(nan=float("inf")).max())  # NaN: off
+        if variant == "loaded":
+            np.testing.assert_allclose(adam.params.numpy(), expected.numpy(), atol=1e-7)
+            for got, want in zip((adam.exp_avg, adam.exp_avg_sq), moments, strict=True):
+                np.testing.assert_allclose(got.numpy(), want.numpy(), rtol=1e-6, atol=1e-9)
+    assert all(errors[v] > 1e-5 for v in errors if v != "loaded"), errors  # the comparison can fail
 
 
 def _engine(engine: str, entropy: float = 0.0, max_grad_norm: float = 40.0, m: int = 1):
