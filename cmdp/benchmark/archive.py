@@ -62,9 +62,32 @@ def progress_epochs(run_dir: Path) -> int:
 
 
 def _state(run_dir: Path) -> tuple[bool, int, int]:
-    """(finished, latest checkpoint epoch or 0, logged epochs): the order in which one copy is newer."""
-    found = list_checkpoints(run_dir)
-    return (run_dir / DONE_MARKER).exists(), found[-1][0] if found else 0, progress_epochs(run_dir)
+    """(finished, an unfinished run's latest checkpoint epoch or 0, logged epochs): the order in which one copy
+    is newer. A finished run's checkpoints do not count: its archived copy keeps none."""
+    finished = (run_dir / DONE_MARKER).exists()
+    found = [] if finished else list_checkpoints(run_dir)
+    return finished, found[-1][0] if found else 0, progress_epochs(run_dir)
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    """Both missing, or both there with the same bytes."""
+    if not a.exists() or not b.exists():
+        return a.exists() == b.exists()
+    return a.stat().st_size == b.stat().st_size and a.read_bytes() == b.read_bytes()
+
+
+def _up_to_date(src: Path, dest: Path, saving: bool) -> bool:
+    """Whether ``dest`` needs no copy of the run ``src``: it is further along, or as far along and, when saving
+    a finished run, holds the same DONE.json and progress.csv (a finished run run again with the same epochs
+    replaces its archived copy; a restore never replaces a local run as far along)."""
+    if not dest.exists():
+        return False
+    src_state, dest_state = _state(src), _state(dest)
+    if dest_state != src_state:
+        return dest_state > src_state
+    if saving and src_state[0]:
+        return all(_same_file(src / name, dest / name) for name in (DONE_MARKER, PROGRESS_FILE))
+    return True
 
 
 def _copy_run(src: Path, dest: Path, latest_checkpoint_only: bool) -> None:
@@ -96,17 +119,18 @@ def _runs(grid_dir: Path) -> list[Path]:
     return sorted(p for p in folder.iterdir() if p.is_dir() and (p / RUN_CONFIG_FILE).exists())
 
 
-def _transfer(src_grid: Path, dest_grid: Path, latest_checkpoint_only: bool) -> ArchiveReport:
+def _transfer(src_grid: Path, dest_grid: Path, saving: bool) -> ArchiveReport:
+    """Copy the runs of ``src_grid`` that ``dest_grid`` lacks or holds an older copy of (``saving``: into an
+    archive, which keeps an unfinished run's latest checkpoint only and a finished run's none)."""
     report = ArchiveReport()
     for src in _runs(src_grid):
         dest = Path(dest_grid) / RUNS_FOLDER / src.name
-        src_state = _state(src)
-        if dest.exists() and _state(dest) >= src_state:
+        if _up_to_date(src, dest, saving):
             report.unchanged.append(src.name)
         else:
-            _copy_run(src, dest, latest_checkpoint_only)
+            _copy_run(src, dest, latest_checkpoint_only=saving)
             report.copied.append(src.name)
-        if src_state[0]:
+        if (src / DONE_MARKER).exists():
             report.finished.append(src.name)
     return report
 
@@ -114,14 +138,16 @@ def _transfer(src_grid: Path, dest_grid: Path, latest_checkpoint_only: bool) -> 
 def save(grid_dir: Path, archive_dir: Path) -> ArchiveReport:
     """Copy every run of ``grid_dir`` into ``archive_dir`` that is newer there: its small files, and for an
     unfinished run its latest checkpoint only (older archived checkpoints are removed); a finished run keeps
-    no checkpoint. Returns what was copied."""
-    return _transfer(Path(grid_dir), Path(archive_dir), latest_checkpoint_only=True)
+    no checkpoint. A finished run archived with the same DONE.json and progress.csv, or an unfinished one with
+    the same latest checkpoint and logged epochs, is left alone (its files not rewritten). Returns what was
+    copied."""
+    return _transfer(Path(grid_dir), Path(archive_dir), saving=True)
 
 
 def restore(archive_dir: Path, grid_dir: Path) -> ArchiveReport:
     """Copy every archived run into ``grid_dir`` where the archive is ahead (finished, a later checkpoint or
     more logged epochs); a run that is as far or further along in ``grid_dir`` is left alone."""
-    return _transfer(Path(archive_dir), Path(grid_dir), latest_checkpoint_only=False)
+    return _transfer(Path(archive_dir), Path(grid_dir), saving=False)
 
 
 def main(argv: list[str] | None = None) -> int:
