@@ -25,14 +25,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from cmdp.algorithms.second_order import SecondOrderConfig, SubproblemAlgorithm
+from cmdp.algorithms.second_order import SubproblemAlgorithm, SubproblemConfig
 from cmdp.algorithms.subproblem import ProposedStep, subproblem_proposal
 from cmdp.config import TrainConfig
 from cmdp.surrogates import NaturalDirections, SurrogateData, cpo_problem
 
 
 @dataclass
-class CPOConfig(SecondOrderConfig):
+class CPOConfig(SubproblemConfig):
     pass
 
 

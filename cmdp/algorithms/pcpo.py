@@ -22,7 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from cmdp.algorithms.second_order import SecondOrderConfig, SubproblemAlgorithm
+from cmdp.algorithms.second_order import SubproblemAlgorithm, SubproblemConfig
 from cmdp.algorithms.subproblem import ProposedStep, subproblem_proposal
 from cmdp.config import setting
 from cmdp.errors import choice_error
@@ -32,7 +32,7 @@ from cmdp.surrogates import NaturalDirections, SurrogateData, pcpo_problem
 
 
 @dataclass
-class PCPOConfig(SecondOrderConfig):
+class PCPOConfig(SubproblemConfig):
     projection: Literal["kl", "l2"] = setting(
         "kl", "metric of the projection onto the cost constraint: kl (L = H) or l2 (L = I)", choices=PCPO_METRICS)
 
@@ -44,7 +44,11 @@ class PCPOConfig(SecondOrderConfig):
 
 class PCPO(SubproblemAlgorithm):
     Config = PCPOConfig
+    config: PCPOConfig
     problem_kind = "pcpo"
+
+    def cost_metric_is_fisher(self) -> bool:
+        return self.config.projection == "kl"
 
     def propose(self, data: SurrogateData, directions: NaturalDirections) -> ProposedStep:
         delta, projection = self.config.target_kl, self.config.projection

@@ -17,18 +17,21 @@ autograd``, the arithmetic of every cmdp before the flat fitter, and any critic 
 Metrics of every update (the same keys for all four algorithms and every epoch): the bookkeeping columns of
 :class:`cmdp.surrogates.UpdateRecord`, the constraint (``c`` per step, ``cost_gap`` J_c - d, ``cost_horizon``
 T, ``c_units``), the span scalars ``q`` = g'H^-1 g, ``r`` = g'H^-1 b, ``s`` = b'H^-1 b (NaN when H^-1 b is not
-computed), ``recovery_violation`` (CPO's recovery epochs; NaN otherwise), ``cg_residual``, the critic losses
+computed), ``recovery_violation`` (CPO's recovery epochs; NaN otherwise), ``cost_optimism`` (the shift of c by
+``--cost-noise split``, per step; NaN otherwise), ``cg_residual``, the critic losses
 ``loss_v`` / ``loss_vc`` and the seconds spent in each phase
 (``time_surrogate``, ``time_cg``, ``solve_time``, ``time_line_search``, ``time_critic``).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
+import numpy as np
 import torch
 
 from cmdp import distributed
@@ -41,6 +44,7 @@ from cmdp.batch import Batch
 from cmdp.config import TrainConfig, check_positive, setting
 from cmdp.errors import BadInputError, choice_error
 from cmdp.policies import ActorCritic
+from cmdp.solvers import conjugate_gradient
 from cmdp.surrogates import (
     NO_PREDICTION,
     NOT_MEASURED,
@@ -51,11 +55,15 @@ from cmdp.surrogates import (
     build_surrogates,
     constraint_metrics,
     fisher_rows,
+    flat_grad,
     natural_directions,
     predict,
+    trainable,
 )
+from cmdp.surrogates.units import split_noise, step_optimism
 
 NAN = math.nan
+COST_NOISE_RULES = ("none", "split")  # --cost-noise of CPO and PCPO (SubproblemConfig)
 
 
 @dataclass
@@ -102,6 +110,42 @@ class SecondOrderConfig(TrustRegionConfig):
         super().validate()
         if self.engine not in ENGINES:
             raise choice_error("engine", self.engine, ENGINES)
+
+
+@dataclass
+class SubproblemConfig(SecondOrderConfig):
+    """The settings of the methods whose step solves a constrained subproblem (CPO, PCPO)."""
+
+    cost_noise: str = setting(
+        "none", "correction of the constraint for the batch noise the step exploits: none, or split (the "
+        "expected excess of the true over the batch's cost change, estimated from two halves of the batch, "
+        "added to c; docs/algorithms.md section 15)", choices=COST_NOISE_RULES)
+
+    def validate(self) -> None:
+        super().validate()
+        if self.cost_noise not in COST_NOISE_RULES:
+            raise choice_error("cost noise", self.cost_noise, COST_NOISE_RULES)
+
+
+def half_gradients(actor: Any, batch: Batch, adv: torch.Tensor) -> tuple[list[np.ndarray], list[np.ndarray],
+                                                                        tuple[float, float]]:
+    """g and b ``[n]`` float64 of the surrogates on each half of the batch's rows, and the halves' sizes.
+
+    The rows are time-major (step t of env e is row t E + e), so the halves are the first and second half of
+    the epoch in every env: independent up to the few episodes that cross the middle. Averaged over ranks
+    as :func:`cmdp.surrogates.build_surrogates` averages the full-batch gradients."""
+    params, n = trainable(actor), len(batch)
+    gs, bs, sizes = [], [], []
+    for rows in (slice(0, n // 2), slice(n // 2, n)):
+        ratio = torch.exp(actor.distribution(batch.obs[rows]).log_prob(batch.act[rows]) - batch.logp[rows])
+        g = flat_grad((ratio * adv[rows]).mean(), params, retain_graph=True)
+        b = flat_grad((ratio * batch.adv_c[rows]).mean(), params)
+        weight = float(ratio.shape[0])
+        g_avg, b_avg = (distributed.weighted_mean(t, weight).detach().to(torch.float64).numpy() for t in (g, b))
+        gs.append(g_avg)
+        bs.append(b_avg)
+        sizes.append(weight)
+    return gs, bs, (sizes[0], sizes[1])
 
 
 class CriticFitter:
@@ -209,6 +253,12 @@ class SecondOrderAlgorithm(Algorithm):
     def propose(self, data: SurrogateData, directions: NaturalDirections) -> ProposedStep:
         raise NotImplementedError
 
+    def corrected_proposal(self, batch: Batch, adv: torch.Tensor, data: SurrogateData,
+                           directions: NaturalDirections) -> tuple[ProposedStep, float]:
+        """The step and the shift added to c for it (``cost_optimism``; NaN where none is applied): here
+        ``propose`` as it is; the constrained methods may correct c for the batch noise first."""
+        return self.propose(data, directions), NAN
+
     def update(self, batch: Batch) -> dict[str, float | str]:
         cfg, train = self.config, self.train
         adv = self.objective_advantage(batch)
@@ -219,7 +269,7 @@ class SecondOrderAlgorithm(Algorithm):
         rows = fisher_rows(len(batch), cfg.fisher_fraction, self.generator)
         data = build_surrogates(self.agent.actor, batch, constraint, cfg.cg_damping, adv=adv, rows=rows)
         directions = natural_directions(data, cfg.cg_iters, with_cost=self.needs_cost_direction)
-        proposal = self.propose(data, directions)
+        proposal, optimism = self.corrected_proposal(batch, adv, data, directions)
         record, ls_time = apply_proposal(self.agent, batch, data, proposal, cfg, adv)
         start = time.perf_counter()
         losses = self.critics.fit(batch)
@@ -229,7 +279,7 @@ class SecondOrderAlgorithm(Algorithm):
         r, s = (float(data.g @ w), float(data.b @ w)) if w is not None and w.ndim == 1 else (NAN, NAN)
         per_key = {} if data.m == 1 else per_constraint_columns(train, record)
         return {**record.metrics(), **constraint_metrics(data, train.cost_key_list()), **per_key,
-                "recovery_violation": proposal.recovery_violation,
+                "recovery_violation": proposal.recovery_violation, "cost_optimism": optimism,
                 "q": q, "r": r, "s": s,
                 "cg_residual": directions.residual, **losses, "time_surrogate": data.build_time,
                 "time_cg": directions.time, "time_line_search": ls_time,
@@ -256,8 +306,45 @@ class SubproblemAlgorithm(SecondOrderAlgorithm):
     uses_solver = True
     max_constraints = None
     problem_kind: ClassVar[str]
+    config: SubproblemConfig
 
-    def __init__(self, agent: ActorCritic, config: SecondOrderConfig, train: TrainConfig) -> None:
+    def __init__(self, agent: ActorCritic, config: SubproblemConfig, train: TrainConfig) -> None:
         train = several_constraint_backends(train, self.problem_kind)
         check_backends(train, self.problem_kind)
+        if config.cost_noise != "none" and len(train.cost_key_list()) > 1:
+            raise BadInputError(f"bad value for cost_noise: {config.cost_noise!r} with "
+                                f"{len(train.cost_key_list())} constraints; valid: none (the split correction "
+                                "takes one constraint)")
         super().__init__(agent, config, train)
+
+    def cost_metric_is_fisher(self) -> bool:
+        """Whether the step's cost direction is H^-1 b (CPO, PCPO-kl) rather than b itself (PCPO-l2)."""
+        return True
+
+    def corrected_proposal(self, batch: Batch, adv: torch.Tensor, data: SurrogateData,
+                           directions: NaturalDirections) -> tuple[ProposedStep, float]:
+        """``--cost-noise split``: the step solved with c + u, u = E[b.x - b_hat.x] the excess of the true
+        over the batch's cost change of the step (:func:`cmdp.surrogates.units.step_optimism`, the noise
+        traces from the batch's two halves, :func:`half_gradients`). u depends on the step, so two
+        fixed-point rounds: x_0 on c, x_1 on c + u(x_0), x_2 on c + u(x_1). A round with no step keeps the
+        one before. The line search then bounds the cost rise by max(-(c + u), 0) as well."""
+        proposal = self.propose(data, directions)
+        if self.config.cost_noise == "none" or proposal.x is None or directions.w is None:
+            return proposal, NAN
+        gs, bs, sizes = half_gradients(self.agent.actor, batch, adv)
+        d_b = bs[0] - bs[1]
+        hinv_db = conjugate_gradient(data.fvp.numpy, d_b, iters=self.config.cg_iters).x
+        fisher = self.cost_metric_is_fisher()
+        noise = split_noise((bs[0], bs[1]), (gs[0], gs[1]), sizes, hinv_db, hinv_db if fisher else d_b)
+        minv_b = directions.w if fisher else data.b
+        used = 0.0  # the shift the current proposal was solved with
+        for _ in range(2):
+            assert proposal.x is not None
+            shift = step_optimism(proposal.x, directions.v, minv_b, noise)
+            constraint = dataclasses.replace(data.constraint, c=data.constraint.c + shift)
+            shifted = self.propose(dataclasses.replace(data, constraint=constraint, constraints=(constraint,)),
+                                   directions)
+            if shifted.x is None:
+                break
+            proposal, used = shifted, shift
+        return proposal, used

@@ -17,6 +17,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from cmdp.batch import EpisodeStats
 from cmdp.config import COST_DISCOUNTS, COST_FORMS, TrainConfig
 from cmdp.errors import BadInputError
@@ -73,3 +75,55 @@ def cost_discount(train: TrainConfig) -> float:
     if train.cost_discount == "matched" and train.cost_form == "undiscounted":
         return 1.0
     return float(train.gamma)
+
+
+@dataclass(frozen=True)
+class GradientNoise:
+    """The sampling noise of the batch's surrogate gradients that a step chosen on the same batch exploits.
+
+    With n_b, n_g the noise of the full-batch b and g (b_hat = b + n_b, g_hat = g + n_g) and M the metric of
+    the step's cost direction (H for CPO and PCPO-kl, I for PCPO-l2): ``tau_bb`` = E[n_b' M^-1 n_b] =
+    tr(M^-1 Sigma_b) and ``tau_bg`` = E[n_b' H^-1 n_g] = tr(H^-1 Sigma_bg), per-step units squared over the
+    metric's. Estimated by :func:`split_noise` from two independent halves of the batch.
+    """
+
+    tau_bb: float
+    tau_bg: float
+
+
+def split_noise(b_halves: tuple[np.ndarray, np.ndarray], g_halves: tuple[np.ndarray, np.ndarray],
+                sizes: tuple[float, float], hinv_db: np.ndarray, minv_db: np.ndarray) -> GradientNoise:
+    """tau_bb and tau_bg from the gradients of two independent halves of the batch (``[n]`` each).
+
+    d = half_0 - half_1 has covariance Sigma_row (1/n_0 + 1/n_1) while the full-batch mean has Sigma_row / N
+    (N = n_0 + n_1), so Sigma = Cov(d) n_0 n_1 / N^2 (a quarter for equal halves), and
+
+        tau_bb ~ k d_b' M^-1 d_b,   tau_bg ~ k d_g' H^-1 d_b,   k = n_0 n_1 / N^2,
+
+    unbiased for each trace. ``hinv_db`` is H^-1 d_b, ``minv_db`` M^-1 d_b (the same array when M = H, d_b
+    itself when M = I)."""
+    n0, n1 = (float(s) for s in sizes)
+    if not (n0 > 0 and n1 > 0):
+        raise BadInputError(f"split_noise needs two non-empty halves, got sizes {sizes!r}")
+    k = n0 * n1 / (n0 + n1) ** 2
+    d_b, d_g = b_halves[0] - b_halves[1], g_halves[0] - g_halves[1]
+    return GradientNoise(tau_bb=k * float(d_b @ minv_db), tau_bg=k * float(d_g @ hinv_db))
+
+
+def step_optimism(x: np.ndarray, hinv_g: np.ndarray, minv_b: np.ndarray, noise: GradientNoise) -> float:
+    """E[b . x - b_hat . x]: how much more the step x raises the *true* cost surrogate than the batch says
+    (per-step units, the units of c), when x was chosen on the same batch.
+
+    The constrained steps lie in span{H^-1 g_hat, M^-1 b_hat}: x = alpha H^-1 g_hat + beta M^-1 b_hat (CPO:
+    alpha = 1/lam, beta = -nu/lam; PCPO: alpha = sqrt(2 delta / q), beta = -kappa). The noise in x is
+    alpha H^-1 n_g + beta M^-1 n_b, so b_hat . x - b . x = n_b . x has mean alpha tau_bg + beta tau_bb, and
+
+        E[b . x] = b_hat . x - (alpha tau_bg + beta tau_bb)
+
+    to first order in the noise, holding alpha and beta fixed (their own dependence on the noise adds rank-one
+    terms, small against the traces when the noise spreads over many parameters). A step pushed against the
+    cost (beta < 0) is thereby optimistic: b_hat . x = -c on the boundary, b . x = -c - beta tau_bb > -c.
+    alpha, beta are the least-squares coefficients of x in the two directions (exact for these steps)."""
+    basis = np.stack([hinv_g, minv_b], axis=1)
+    (alpha, beta), *_ = np.linalg.lstsq(basis, x, rcond=None)
+    return -(float(alpha) * noise.tau_bg + float(beta) * noise.tau_bb)
