@@ -45,7 +45,8 @@ def test_split_noise_estimates_the_traces_without_bias():
     for n0, n1 in ((300, 300), (200, 400)):
         N = n0 + n1
         sigma = S / N  # covariance of the full-batch mean
-        exact = GradientNoise(tau_bb=float(np.trace(Hinv @ sigma[P:, P:])), tau_bg=float(np.trace(Hinv @ sigma[P:, :P])))
+        exact = GradientNoise(tau_bb=float(np.trace(Hinv @ sigma[P:, P:])),
+                              tau_bg=float(np.trace(Hinv @ sigma[P:, :P])))
         exact_l2 = float(np.trace(sigma[P:, P:]))
         est, est_l2 = [], []
         for _ in range(400):
