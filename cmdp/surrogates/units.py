@@ -11,6 +11,10 @@ about T * b . x. The linearised constraint J_c(pi_k) + T b . x <= d is therefore
 
 Putting the episode-unit gap against a per-step b . x (as SafePO and OmniSafe do) makes the half-space either
 miss the trust region or contain all of it, so the update flips between a TRPO step and a pure recovery.
+
+Also here: the discount of the cost advantage (``cost_discount``, ``--cost-discount``), and the expected excess
+of the true over the batch's cost change of a step chosen on that batch (``split_noise``, ``step_optimism``;
+``--cost-noise split`` of CPO and PCPO adds it to c).
 """
 
 from __future__ import annotations
