@@ -228,13 +228,17 @@ COMMON = ["train", "--algo", "cpo", "--total-steps", "2000", "--steps-per-epoch"
           "--seed", "3", "--no-tensorboard", "--no-progress-bar"]
 
 
+# columns logged since the recording (their values are not part of the old arithmetic): left out of the hash
+ADDED_COLUMNS = ("cost_optimism",)
+
+
 def _progress_hash(path) -> str:
     """sha256 over progress.csv's rows without the wall-clock columns (time_*, solve_time, steps_per_s,
-    wall_time), every other value as written."""
+    wall_time) and the columns added since the recording (ADDED_COLUMNS), every other value as written."""
     with open(path, newline="") as f:
         rows = list(csv.reader(f))
     keep = [i for i, k in enumerate(rows[0])
-            if not (k.startswith("time") or k in ("solve_time", "steps_per_s", "wall_time"))]
+            if not (k.startswith("time") or k in ("solve_time", "steps_per_s", "wall_time") or k in ADDED_COLUMNS)]
     h = hashlib.sha256()
     for row in rows:
         h.update(("\x1f".join(row[i] for i in keep) + "\n").encode())
