@@ -35,6 +35,7 @@ from cmdp.algorithms.base import (
     ppo_clip_loss,
 )
 from cmdp.algorithms.first_order import FirstOrderConfig, MinibatchOptimizer
+from cmdp.algorithms.ppo_lag import PIDGains
 from cmdp.batch import Batch
 from cmdp.config import TrainConfig, setting
 from cmdp.errors import BadInputError
@@ -44,13 +45,10 @@ from cmdp.surrogates.objectives import surrogate_values
 
 
 @dataclass
-class CPPOPIDConfig(FirstOrderConfig):
-    pid_kp: float = setting(0.1, "proportional gain kp (on an EMA of J_c - d)")
-    pid_ki: float = setting(0.01, "integral gain ki (the plain Lagrangian's learning rate)")
-    pid_kd: float = setting(0.01, "derivative gain kd (on the rise of an EMA of J_c)")
-    pid_d_delay: int = setting(10, "epochs between the two cost EMAs the derivative compares")
-    pid_delta_p_ema_alpha: float = setting(0.95, "EMA factor of the proportional term's error, in [0, 1)")
-    pid_delta_d_ema_alpha: float = setting(0.95, "EMA factor of the derivative term's cost, in [0, 1)")
+class CPPOPIDConfig(PIDGains, FirstOrderConfig):
+    # The gains (pid_kp ... pid_delta_d_ema_alpha) are PIDGains', shared with --multiplier-rule pid of PPO-L and
+    # TRPO-L; PIDGains comes first among the bases so that the fields keep their order (FirstOrderConfig's,
+    # then the gains, then these).
     pid_sum_norm: bool = setting(True, "advantage (A - lam A_c) / (1 + lam); lam unbounded above")
     pid_diff_norm: bool = setting(False, "advantage (1 - lam) A - lam A_c with lam in [0, 1] (the paper's code)")
     penalty_max: float = setting(100.0, "cap on lam when neither norm is used")
@@ -61,14 +59,8 @@ class CPPOPIDConfig(FirstOrderConfig):
         self.make_multiplier()
 
     def make_multiplier(self) -> PIDMultiplier:
-        try:
-            return PIDMultiplier(
-                kp=self.pid_kp, ki=self.pid_ki, kd=self.pid_kd, d_delay=self.pid_d_delay,
-                pid_delta_p_ema_alpha=self.pid_delta_p_ema_alpha,
-                pid_delta_d_ema_alpha=self.pid_delta_d_ema_alpha, sum_norm=self.pid_sum_norm,
-                diff_norm=self.pid_diff_norm, penalty_max=self.penalty_max, init=self.lagrangian_init)
-        except ValueError as err:  # the multiplier names the bad value and the valid range
-            raise BadInputError(f"bad CPPO-PID setting: {err}") from err
+        return self.pid_multiplier(self.lagrangian_init, what="CPPO-PID", sum_norm=self.pid_sum_norm,
+                                   diff_norm=self.pid_diff_norm, penalty_max=self.penalty_max)
 
 
 def pid_advantage(adv: torch.Tensor, adv_c: torch.Tensor, lam: float | Sequence[float], sum_norm: bool,
