@@ -49,7 +49,7 @@ class MAPPOLag(MultiAgentPPO):
         for a, multiplier in self.multipliers.items():
             measured = (batch.agent_costs[a] if self.train.cost_form == "undiscounted"
                         else batch.episodes.discounted_cost)
-            self._lam[a] = multiplier.update(measured, self.train.cost_limit)
+            self._lam[a] = multiplier.update(measured, self.train.cost_limits()[0])  # one constraint
         metrics = super().update_actors(batch)
         columns = {f"multiplier_{a}": lam for a, lam in self._lam.items()}
         return {**metrics, "multiplier": max(self._lam.values()), **columns}
