@@ -55,10 +55,9 @@ from cmdp.surrogates import (
     build_surrogates,
     constraint_metrics,
     fisher_rows,
-    flat_grad,
     natural_directions,
     predict,
-    trainable,
+    surrogate_gradients,
 )
 from cmdp.surrogates.units import split_noise, step_optimism
 
@@ -133,19 +132,11 @@ def half_gradients(actor: Any, batch: Batch, adv: torch.Tensor) -> tuple[list[np
 
     The rows are time-major (step t of env e is row t E + e), so the halves are the first and second half of
     the epoch in every env: independent up to the few episodes that cross the middle. Averaged over ranks
-    as :func:`cmdp.surrogates.build_surrogates` averages the full-batch gradients."""
-    params, n = trainable(actor), len(batch)
-    gs, bs, sizes = [], [], []
-    for rows in (slice(0, n // 2), slice(n // 2, n)):
-        ratio = torch.exp(actor.distribution(batch.obs[rows]).log_prob(batch.act[rows]) - batch.logp[rows])
-        g = flat_grad((ratio * adv[rows]).mean(), params, retain_graph=True)
-        b = flat_grad((ratio * batch.adv_c[rows]).mean(), params)
-        weight = float(ratio.shape[0])
-        g_avg, b_avg = (distributed.weighted_mean(t, weight).detach().to(torch.float64).numpy() for t in (g, b))
-        gs.append(g_avg)
-        bs.append(b_avg)
-        sizes.append(weight)
-    return gs, bs, (sizes[0], sizes[1])
+    as :func:`cmdp.surrogates.build_surrogates` averages the full-batch gradients (the same
+    :func:`cmdp.surrogates.surrogate_gradients`)."""
+    n = len(batch)
+    halves = [surrogate_gradients(actor, batch, adv, sample=rows) for rows in (slice(0, n // 2), slice(n // 2, n))]
+    return [h[0] for h in halves], [h[1] for h in halves], (halves[0][2], halves[1][2])
 
 
 class CriticFitter:

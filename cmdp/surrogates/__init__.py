@@ -22,6 +22,7 @@ from cmdp.surrogates.builder import (
     fisher_rows,
     natural_directions,
     pcpo_problem,
+    surrogate_gradients,
 )
 from cmdp.surrogates.fisher import FisherVectorProduct, explicit_fisher
 from cmdp.surrogates.flat import flat_grad, get_flat, set_flat, trainable
@@ -33,5 +34,5 @@ __all__ = [
     "StepPrediction", "SurrogateData", "SurrogateValues", "UpdateRecord", "build_surrogates",
     "constraint_metrics", "constraint_value", "cpo_problem", "dense_fisher", "explicit_fisher",
     "fisher_rows", "flat_grad", "get_flat", "kl_to_old", "natural_directions", "pcpo_problem", "predict",
-    "set_flat", "surrogate", "surrogate_values", "trainable",
+    "set_flat", "surrogate", "surrogate_gradients", "surrogate_values", "trainable",
 ]

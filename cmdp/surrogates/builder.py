@@ -74,29 +74,42 @@ def fisher_rows(n: int, fraction: float, generator: torch.Generator) -> torch.Te
     return torch.randperm(n, generator=generator)[: max(1, int(round(fraction * n)))]
 
 
+def surrogate_gradients(actor: Actor, batch: Batch, adv: torch.Tensor,
+                        sample: slice | None = None) -> tuple[np.ndarray, np.ndarray, float]:
+    """g = grad mean(ratio * adv) ``[n]`` and b = grad mean(ratio * adv_c) ``[n]`` (``[m, n]``, one row per cost
+    column, when ``batch.adv_c`` is ``[N, m]``), float64, averaged over ranks weighted by the rows used, and
+    that weight: over the ``sample`` rows of the batch (all when None), at the current parameters."""
+    params = trainable(actor)
+    obs, act, logp = (batch.obs, batch.act, batch.logp) if sample is None else (
+        batch.obs[sample], batch.act[sample], batch.logp[sample])
+    adv_c = batch.adv_c if sample is None else batch.adv_c[sample]
+    adv = adv if sample is None else adv[sample]
+    ratio = torch.exp(actor.distribution(obs).log_prob(act) - logp)
+    g = flat_grad((ratio * adv).mean(), params, retain_graph=True)
+    weight = float(ratio.shape[0])
+    if adv_c.ndim == 2:
+        m = adv_c.shape[1]
+        b = torch.stack([flat_grad((ratio * adv_c[:, i]).mean(), params, retain_graph=i < m - 1)
+                         for i in range(m)])
+    else:
+        b = flat_grad((ratio * adv_c).mean(), params)
+    g_avg, b_avg = (distributed.weighted_mean(t, weight).detach().to(torch.float64).numpy() for t in (g, b))
+    return g_avg, b_avg, weight
+
+
 def build_surrogates(actor: Actor, batch: Batch, constraint: ConstraintValue | Sequence[ConstraintValue],
                      damping: float, adv: torch.Tensor | None = None,
                      rows: torch.Tensor | None = None) -> SurrogateData:
     """g (of mean(ratio * adv), ``adv`` defaulting to ``batch.adv``), b (of mean(ratio * adv_c)) and the
-    Fisher-vector product on ``rows`` of the batch (all rows when None), averaged over ranks.
+    Fisher-vector product on ``rows`` of the batch (all rows when None), averaged over ranks
+    (:func:`surrogate_gradients`).
 
     With m constraints (``batch.adv_c [N, m]`` and m ConstraintValues) b is ``[m, n]``, one gradient per column."""
     start = time.perf_counter()
     constraints = (constraint,) if isinstance(constraint, ConstraintValue) else tuple(constraint)
-    adv = batch.adv if adv is None else adv
-    params = trainable(actor)
-    ratio = torch.exp(actor.distribution(batch.obs).log_prob(batch.act) - batch.logp)
-    g = flat_grad((ratio * adv).mean(), params, retain_graph=True)
-    weight = float(len(batch))
-    if batch.adv_c.ndim == 2:
-        if batch.adv_c.shape[1] != len(constraints):
-            raise BadInputError(f"{batch.adv_c.shape[1]} cost columns but {len(constraints)} constraint values")
-        m = len(constraints)
-        rows_b = [flat_grad((ratio * batch.adv_c[:, i]).mean(), params, retain_graph=i < m - 1) for i in range(m)]
-        b = torch.stack(rows_b)
-    else:
-        b = flat_grad((ratio * batch.adv_c).mean(), params)
-    g_avg, b_avg = (distributed.weighted_mean(t, weight).detach().to(torch.float64).numpy() for t in (g, b))
+    if batch.adv_c.ndim == 2 and batch.adv_c.shape[1] != len(constraints):
+        raise BadInputError(f"{batch.adv_c.shape[1]} cost columns but {len(constraints)} constraint values")
+    g_avg, b_avg, _ = surrogate_gradients(actor, batch, batch.adv if adv is None else adv)
     obs, old = (batch.obs, batch.old_params) if rows is None else (batch.obs[rows], batch.old_params[rows])
     fvp = FisherVectorProduct(actor, obs, old, damping)
     return SurrogateData(g_avg, b_avg, constraints[0], fvp, time.perf_counter() - start, constraints)
